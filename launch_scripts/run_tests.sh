@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Install everything (venv under .venv) and run the lint and the full test suite.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+source "$ROOT/launch_scripts/setup_env.sh"
+cd "$ROOT"
+ruff check sstp_ros test bench
+python -m pytest -q "$@"

@@ -1,0 +1,243 @@
+"""Load and validate experiment YAML into typed settings.
+
+Every error names the file and the dotted key that is wrong, so a lab engineer can fix a config
+without reading code. Nothing is started before a config has validated whole.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Annotated, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+PACKAGE_CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
+DEFAULT_EXPERIMENT = PACKAGE_CONFIG_DIR / "structure_2dof.yaml"
+
+Node = int | Literal["ground"]
+PositiveFloat = Annotated[float, Field(gt=0)]
+NonNegativeFloat = Annotated[float, Field(ge=0)]
+NodePair = Annotated[list[Node], Field(min_length=2, max_length=2)]
+Interval = Annotated[list[PositiveFloat], Field(min_length=2, max_length=2)]
+
+
+class ConfigError(ValueError):
+    """A config that cannot be used; the message names file, key and value."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+
+
+class SpringConfig(_Strict):
+    """A linear NS spring between two nodes (a DOF index or 'ground')."""
+
+    dofs: NodePair
+    k: PositiveFloat
+
+
+class DampingConfig(_Strict):
+    """Uniform modal damping, or Rayleigh damping matched at two modes (1-based)."""
+
+    model: Literal["modal", "rayleigh"] = "modal"
+    zeta: Annotated[float, Field(ge=0, lt=1)] = 0.05
+    modes: Annotated[list[Annotated[int, Field(ge=1)]], Field(min_length=2, max_length=2)] = [1, 2]
+
+
+class StructureConfig(_Strict):
+    masses: Annotated[list[PositiveFloat], Field(min_length=1)]
+    springs: list[SpringConfig] = []
+    damping: DampingConfig = DampingConfig()
+    ground_influence: list[float] | None = None
+
+
+class DegradationConfig(_Strict):
+    """Stiffness deterioration f(s): 1 up to du1, linear to alpha at du2, alpha beyond."""
+
+    du1: PositiveFloat
+    du2: PositiveFloat
+    alpha: Annotated[float, Field(gt=0, le=1)]
+
+    @model_validator(mode="after")
+    def _ordered(self) -> DegradationConfig:
+        if self.du2 <= self.du1:
+            raise ValueError(f"du2 ({self.du2}) must be greater than du1 ({self.du1})")
+        return self
+
+
+class BoucWenConfig(_Strict):
+    type: Literal["bouc_wen"]
+    A: PositiveFloat
+    beta: float
+    gamma: float
+    n: PositiveFloat = 1.0
+    degradation: DegradationConfig | None = None
+
+    @model_validator(mode="after")
+    def _bounded(self) -> BoucWenConfig:
+        if self.beta + self.gamma <= 0:
+            raise ValueError(f"beta + gamma must be > 0 (got {self.beta} + {self.gamma})")
+        return self
+
+
+class LinearConfig(_Strict):
+    type: Literal["linear"]
+    k: PositiveFloat
+
+
+RestoringConfig = Annotated[BoucWenConfig | LinearConfig, Field(discriminator="type")]
+
+
+class ElementConfig(_Strict):
+    """One PS element, driven by one actuator between two nodes; du = u[dofs[1]] - u[dofs[0]]."""
+
+    name: Annotated[str, Field(min_length=1)]
+    dofs: NodePair
+    hs_model: RestoringConfig
+    cs_model: RestoringConfig
+
+
+class PulseConfig(_Strict):
+    type: Literal["pulse"] = "pulse"
+    gamma_p: Annotated[float, Field(gt=1)] = 2.41
+    nu: float = 2.56
+    t0: float | None = None
+
+
+class AT2Config(_Strict):
+    type: Literal["at2"]
+    file: str
+    scale: float = 1.0
+
+
+GroundMotionConfig = Annotated[PulseConfig | AT2Config, Field(discriminator="type")]
+
+
+class SimulationConfig(_Strict):
+    dt: PositiveFloat = 0.001
+    duration: PositiveFloat = 20.0
+    integrator: Literal["central_difference", "chen_ricles"] = "central_difference"
+    substeps: Annotated[int, Field(ge=1)] | None = None
+
+
+class ActuatorConfig(_Strict):
+    """Servo-actuator control plant and its safety limits (all actuators alike)."""
+
+    plant: Literal["ideal", "lag", "delay", "lag_delay"] = "ideal"
+    tau: NonNegativeFloat = 0.0
+    delay: NonNegativeFloat = 0.0
+    stroke: PositiveFloat = 0.25
+    velocity: PositiveFloat = 2.0
+    force: PositiveFloat = 1.0e5
+
+
+class NoiseConfig(_Strict):
+    displacement_std: NonNegativeFloat = 0.0
+    force_std: NonNegativeFloat = 0.0
+
+
+class BoundsConfig(_Strict):
+    vp: Interval = [0.177, 0.607]
+    tp: Interval = [0.957, 3.098]
+
+    @model_validator(mode="after")
+    def _ordered(self) -> BoundsConfig:
+        for key in ("vp", "tp"):
+            lo, hi = getattr(self, key)
+            if hi <= lo:
+                raise ValueError(f"{key}: upper bound {hi} must exceed lower bound {lo}")
+        return self
+
+
+class ExperimentConfig(_Strict):
+    structure: StructureConfig
+    specimen: Annotated[list[ElementConfig], Field(min_length=1)]
+    ground_motion: GroundMotionConfig = PulseConfig()
+    simulation: SimulationConfig = SimulationConfig()
+    actuator: ActuatorConfig = ActuatorConfig()
+    noise: NoiseConfig = NoiseConfig()
+    bounds: BoundsConfig = BoundsConfig()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ExperimentConfig:
+        n = len(self.structure.masses)
+        nodes = [("structure.springs", s.dofs) for s in self.structure.springs]
+        nodes += [("specimen", e.dofs) for e in self.specimen]
+        for where, pair in nodes:
+            for d in pair:
+                if d != "ground" and not 0 <= d < n:
+                    raise ValueError(f"{where}: DOF {d} outside 0..{n - 1}")
+            if pair[0] == pair[1]:
+                raise ValueError(f"{where}: element connects node {pair[0]} to itself")
+        iota = self.structure.ground_influence
+        if iota is not None and len(iota) != n:
+            raise ValueError(f"structure.ground_influence: {len(iota)} entries for {n} masses")
+        names = [e.name for e in self.specimen]
+        if len(set(names)) != len(names):
+            raise ValueError(f"specimen: actuator names must be unique, got {names}")
+        if self.structure.damping.model == "rayleigh" and max(self.structure.damping.modes) > n:
+            raise ValueError(f"structure.damping.modes: only {n} modes exist")
+        return self
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads 4e4 / 1.0e5 as floats (YAML 1.1 wants a signed exponent)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:\d[\d_]*)?(?:\.\d*)?[eE][-+]?\d+$"),
+    list("-+0123456789."),
+)
+
+
+def read_yaml(path: str | Path) -> dict:
+    """Read a YAML mapping; malformed YAML raises ConfigError naming the file and line."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config ({exc.strerror})") from exc
+    try:
+        data = yaml.load(text, Loader=_Loader)  # noqa: S506 - SafeLoader subclass
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: malformed YAML: {exc}") from exc
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: top level must be a mapping, got {type(data).__name__}")
+    return data
+
+
+def format_validation_error(source: str | Path, exc: ValidationError) -> str:
+    """One line per problem: file, dotted key, message, offending value."""
+    lines = []
+    for err in exc.errors():
+        key = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        elif err["type"] == "missing":
+            msg = "missing key"
+        value = "" if err["type"] == "missing" else f" (got {err.get('input')!r})"
+        lines.append(f"{source}: key '{key}': {msg}{value}")
+    return "\n".join(lines)
+
+
+def parse_experiment(data: dict, source: str | Path = "<config>") -> ExperimentConfig:
+    try:
+        return ExperimentConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(source, exc)) from None
+
+
+def load_experiment(path: str | Path | None = None) -> ExperimentConfig:
+    """Load an experiment (structure, specimen, ground motion, simulation, actuator) YAML."""
+    path = Path(path) if path is not None else DEFAULT_EXPERIMENT
+    cfg = parse_experiment(read_yaml(path), path)
+    gm = cfg.ground_motion
+    if isinstance(gm, AT2Config) and not Path(gm.file).is_absolute():
+        # a record named in a config lives beside that config
+        gm = gm.model_copy(update={"file": str(path.parent / gm.file)})
+        cfg = cfg.model_copy(update={"ground_motion": gm})
+    return cfg

@@ -1,0 +1,227 @@
+"""The fixed contract between the NS integrator, the PS (emulated or real) and the supervisor.
+
+Everything a node needs to agree on lives here: names, message types, QoS, how simulated time
+is carried in stamps, how JointState maps onto numpy arrays, and the diagnostics format.
+``docs/contract.md`` is the human-readable version; keep both in step.
+"""
+
+from __future__ import annotations
+
+import array
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+# Importing rclpy is harmless; what needs AMENT_PREFIX_PATH is rclpy.init and type lookup,
+# which every node does after importing this module.
+from sstp_ros import ros_env
+
+ros_env.ensure_ament_prefix()
+
+# --- names ----------------------------------------------------------------------------------
+COMMAND_TOPIC = "/hs/command"
+MEASUREMENT_TOPIC = "/hs/measurement"
+DIAGNOSTICS_TOPIC = "/diagnostics"
+COMMAND_TYPE = JointState
+MEASUREMENT_TYPE = JointState
+
+PS_NODE_NAME = "ps"
+PS_CHANGE_STATE_SERVICE = f"/{PS_NODE_NAME}/change_state"
+PS_GET_STATE_SERVICE = f"/{PS_NODE_NAME}/get_state"
+PS_RESET_SPECIMEN_SERVICE = f"/{PS_NODE_NAME}/reset_specimen"
+#: Node-relative form used by the PS node itself (std_srvs/Trigger).
+RESET_SPECIMEN_SERVICE = "~/reset_specimen"
+
+# --- QoS ------------------------------------------------------------------------------------
+#: Command and measurement streams. RELIABLE: a lost sample is a lost integration step (the NS
+#: would stall in lock-step or silently skip a force in real time). KEEP_LAST depth 1: only the
+#: newest set-point matters; a backlog of old set-points must never be replayed into an
+#: actuator, and the stamps expose any gap. VOLATILE: a node joining late (or restarting) must
+#: not receive a command or force from before it joined; moving a specimen to a stale
+#: set-point is exactly what the safe state forbids.
+HS_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: /diagnostics: reliable with a short queue so that bursts (a trip right after a transition)
+#: are not collapsed; monitoring tools use the default QoS, which matches this.
+DIAGNOSTICS_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=10,
+    durability=DurabilityPolicy.VOLATILE,
+)
+
+# --- simulated time <-> builtin_interfaces/Time ----------------------------------------------
+NS_PER_S = 1_000_000_000
+
+
+def dt_to_ns(dt: float) -> int:
+    """Time step in integer nanoseconds; refuse steps that are not whole nanoseconds.
+
+    Stamps are built from integers (k * dt_ns) so the step index survives the round trip
+    exactly; a dt that is not a whole number of nanoseconds would make k ambiguous.
+    """
+    dt_ns = round(dt * NS_PER_S)
+    if dt_ns <= 0 or abs(dt_ns - dt * NS_PER_S) > 1e-3:
+        raise ValueError(f"time step {dt!r} s is not a positive whole number of nanoseconds")
+    return dt_ns
+
+
+def stamp_from_ns(ns: int) -> Time:
+    """builtin_interfaces/Time from integer nanoseconds (non-negative)."""
+    if ns < 0:
+        raise ValueError(f"negative stamp {ns} ns")
+    sec, nanosec = divmod(int(ns), NS_PER_S)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    """Integer nanoseconds of a stamp (exact)."""
+    return stamp.sec * NS_PER_S + stamp.nanosec
+
+
+def step_stamp(k: int, dt_ns: int) -> Time:
+    """Stamp of the command targeting step k (simulated time k * dt)."""
+    return stamp_from_ns(k * dt_ns)
+
+
+def stamp_step(stamp: Time, dt_ns: int) -> int:
+    """Step index k of a stamp made by :func:`step_stamp`; refuse stamps between steps."""
+    k, rem = divmod(stamp_to_ns(stamp), dt_ns)
+    if rem:
+        raise ValueError(f"stamp {stamp_to_ns(stamp)} ns is not a multiple of dt = {dt_ns} ns")
+    return k
+
+
+def stamp_to_seconds(stamp: Time) -> float:
+    """Simulated time of a stamp in seconds (for display and physics, not for indexing)."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def seconds_to_stamp(t: float) -> Time:
+    """Stamp for an arbitrary simulated time, rounded to the nanosecond."""
+    return stamp_from_ns(round(t * NS_PER_S))
+
+
+# --- JointState <-> numpy ---------------------------------------------------------------------
+def as_double_array(values: np.ndarray | Sequence[float]) -> array.array:
+    """array('d') for a JointState field; the generated setter takes it without per-item checks."""
+    return array.array("d", np.ascontiguousarray(values, dtype=np.float64).tobytes())
+
+
+def make_joint_state(
+    names: Sequence[str],
+    position: np.ndarray | Sequence[float],
+    *,
+    velocity: np.ndarray | Sequence[float] | None = None,
+    effort: np.ndarray | Sequence[float] | None = None,
+    stamp: Time | None = None,
+) -> JointState:
+    """A fresh JointState (command or measurement) from arrays."""
+    msg = JointState()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.name = list(names)
+    msg.position = as_double_array(position)
+    if velocity is not None:
+        msg.velocity = as_double_array(velocity)
+    if effort is not None:
+        msg.effort = as_double_array(effort)
+    return msg
+
+
+def field_array(field: array.array) -> np.ndarray:
+    """Zero-copy float64 view of a received JointState field (empty if the field is empty)."""
+    return np.frombuffer(field, dtype=np.float64)
+
+
+def joint_state_arrays(msg: JointState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(position, velocity, effort) as zero-copy views; valid as long as ``msg`` lives."""
+    return field_array(msg.position), field_array(msg.velocity), field_array(msg.effort)
+
+
+class JointStateBuffer:
+    """One preallocated JointState re-published every step, written through numpy views.
+
+    On the real-time path this avoids building a message and its arrays per step: write into
+    ``position``/``velocity``/``effort`` (views onto the message's own buffers), set the stamp,
+    publish ``msg``.
+    """
+
+    def __init__(
+        self, names: Sequence[str], *, velocity: bool = False, effort: bool = False
+    ) -> None:
+        m = len(names)
+        self.msg = JointState()
+        self.msg.name = list(names)
+        self.msg.position = array.array("d", bytes(8 * m))
+        self.msg.velocity = array.array("d", bytes(8 * m if velocity else 0))
+        self.msg.effort = array.array("d", bytes(8 * m if effort else 0))
+        self.position = np.frombuffer(self.msg.position, dtype=np.float64)
+        self.velocity = np.frombuffer(self.msg.velocity, dtype=np.float64)
+        self.effort = np.frombuffer(self.msg.effort, dtype=np.float64)
+
+    def set_stamp(self, stamp: Time) -> None:
+        """Copy a stamp field by field (keeps the message's own Time object)."""
+        s = self.msg.header.stamp
+        s.sec = stamp.sec
+        s.nanosec = stamp.nanosec
+
+
+# --- diagnostics ------------------------------------------------------------------------------
+#: Levels as ints (the generated constants are one-byte ``bytes``; ints compare and sort).
+OK = DiagnosticStatus.OK[0]
+WARN = DiagnosticStatus.WARN[0]
+ERROR = DiagnosticStatus.ERROR[0]
+STALE = DiagnosticStatus.STALE[0]
+
+
+def diagnostic_status(
+    name: str,
+    level: int,
+    message: str,
+    values: Mapping[str, object] | None = None,
+    hardware_id: str = "",
+) -> DiagnosticStatus:
+    """One DiagnosticStatus; values are stringified (the message only carries strings)."""
+    return DiagnosticStatus(
+        level=bytes([level]),
+        name=name,
+        message=message,
+        hardware_id=hardware_id,
+        values=[KeyValue(key=str(k), value=str(v)) for k, v in (values or {}).items()],
+    )
+
+
+def diagnostic_array(statuses: Sequence[DiagnosticStatus], stamp: Time) -> DiagnosticArray:
+    """A DiagnosticArray for /diagnostics; ``stamp`` is wall (ROS) time of the report."""
+    arr = DiagnosticArray(status=list(statuses))
+    arr.header.stamp = stamp
+    return arr
+
+
+def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
+    """Key/values of a status as a dict (what consumers and tests read)."""
+    return {kv.key: kv.value for kv in status.values}
+
+
+def diagnostic_level(status: DiagnosticStatus) -> int:
+    """The level as an int (the message field is a one-byte ``bytes``)."""
+    level = status.level
+    return level[0] if isinstance(level, bytes | bytearray) else int(level)
+
+
+# --- process readiness ------------------------------------------------------------------------
+READY_PREFIX = "SSTP-READY"
+
+
+def ready_line(node_name: str) -> str:
+    """The line a node process prints (and flushes) on stdout once it is spinning."""
+    return f"{READY_PREFIX} {node_name}"

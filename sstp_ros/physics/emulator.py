@@ -1,0 +1,99 @@
+"""The emulated physical substructure: actuator plant + specimen + transducer noise.
+
+This is the PS the emulator node serves over DDS and the offline simulator calls in-process,
+so "HS over DDS" and "HS offline" differ only by transport. With an ideal plant and no noise
+it is the exact HS model.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sstp_ros.config import ActuatorConfig, ExperimentConfig, NoiseConfig
+from sstp_ros.physics.actuator import ActuatorFault, ActuatorLimits, ControlPlant
+from sstp_ros.physics.restoring import RestoringModel, build_restoring, virgin_state
+
+IDEAL_ACTUATOR = ActuatorConfig()
+NO_NOISE = NoiseConfig()
+
+
+class EmulatedPS:
+    """Batch of n emulated specimens with m actuators each; one call per HS step."""
+
+    def __init__(
+        self,
+        model: RestoringModel,
+        actuator_ids: tuple[str, ...],
+        dt: float,
+        actuator: ActuatorConfig = IDEAL_ACTUATOR,
+        noise: NoiseConfig = NO_NOISE,
+        n: int = 1,
+        seed: int | None = 0,
+    ):
+        self.model = model
+        self.actuator_ids = list(actuator_ids)
+        self.dt = dt
+        self.noise = noise
+        self.seed = seed
+        self.limits = ActuatorLimits(actuator.stroke, actuator.velocity, actuator.force)
+        self.plant = ControlPlant(actuator, dt, (n, len(actuator_ids)))
+        self.reset()
+
+    @classmethod
+    def from_config(
+        cls, cfg: ExperimentConfig, model: str = "hs", ideal: bool = False, n: int = 1,
+        seed: int | None = 0,
+    ) -> EmulatedPS:
+        """model 'hs' = the degrading specimen, 'cs' = the classical model of it."""
+        cfgs = [e.hs_model if model == "hs" else e.cs_model for e in cfg.specimen]
+        return cls(
+            build_restoring(cfgs),
+            tuple(e.name for e in cfg.specimen),
+            cfg.simulation.dt,
+            actuator=IDEAL_ACTUATOR if ideal else cfg.actuator,
+            noise=NO_NOISE if ideal else cfg.noise,
+            n=n,
+            seed=seed,
+        )
+
+    def reset(self, seed: int | None = None) -> None:
+        """Virgin specimen, actuator at zero, noise generator re-seeded."""
+        if seed is not None:
+            self.seed = seed
+        n, m = self.plant.shape
+        self.state = virgin_state(n, m)
+        self.plant.reset()
+        self.last_command = np.zeros((n, m))
+        self.held = False
+        self.rng = np.random.default_rng(self.seed)
+
+    def check_command(self, du_cmd: np.ndarray, dt: float | None = None) -> str | None:
+        return self.limits.check_command(du_cmd, self.last_command, dt or self.dt)
+
+    def respond(self, du_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Apply one step's command; return (measured displacement, measured force).
+
+        Outputs have the command's shape: (m,) for one test, (n, m) for a batch.
+
+        Raises ActuatorFault (and holds) when the load cell exceeds the force limit.
+        """
+        if self.held:
+            raise ActuatorFault("actuator is holding (safe state); reset before a new test")
+        out_shape = np.shape(du_cmd)  # a node passes (m,), the simulator (n, m)
+        du_cmd = np.asarray(du_cmd, dtype=float).reshape(self.plant.shape)
+        self.last_command = du_cmd
+        self.state = self.model.advance(self.state, self.plant.advance(du_cmd))
+        disp, force = self.state.du, self.state.r
+        if self.noise.displacement_std:
+            disp = disp + self.rng.normal(0.0, self.noise.displacement_std, disp.shape)
+        if self.noise.force_std:
+            force = force + self.rng.normal(0.0, self.noise.force_std, force.shape)
+        reason = self.limits.check_force(force)
+        if reason:
+            self.hold()
+            raise ActuatorFault(reason)
+        return disp.reshape(out_shape), force.reshape(out_shape)
+
+    def hold(self) -> None:
+        """Safe state: the actuator stays where it is and accepts no further command."""
+        self.held = True

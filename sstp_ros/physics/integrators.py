@@ -1,0 +1,80 @@
+"""Explicit HS integrators: the displacement of step k+1 is known before the PS answers.
+
+Neither needs the PS tangent during the test, which is what hybrid simulation requires:
+- central difference (explicit Newmark, beta = 0, gamma = 1/2): conditionally stable;
+- Chen & Ricles (2008) CR algorithm: explicit and unconditionally stable for linear and
+  softening systems, with integration parameters from the initial (linearised) stiffness.
+Both work on (n, ndof) batches: each row is an independent test.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sstp_ros.physics.structure import Structure
+
+
+@dataclass(frozen=True, slots=True)
+class NSState:
+    u: np.ndarray  # (n, ndof) displacement [m]
+    v: np.ndarray  # velocity [m/s]
+    a: np.ndarray  # acceleration [m/s^2]
+
+
+class _Explicit:
+    def __init__(self, structure: Structure, dt: float):
+        self.s = structure
+        self.dt = dt
+        self._Minv = np.linalg.inv(structure.M)
+
+    def start(self, n: int, force0: np.ndarray) -> NSState:
+        """At rest with zero PS force; a0 from equilibrium with the ground force at t = 0."""
+        z = np.zeros((n, self.s.n_dof))
+        return NSState(z, z.copy(), force0 @ self._Minv.T)
+
+
+class CentralDifference(_Explicit):
+    def __init__(self, structure: Structure, dt: float):
+        super().__init__(structure, dt)
+        self._Meff_inv = np.linalg.inv(structure.M + 0.5 * dt * structure.C)
+
+    def predict(self, st: NSState) -> np.ndarray:
+        return st.u + self.dt * st.v + 0.5 * self.dt**2 * st.a
+
+    def correct(self, st: NSState, u1: np.ndarray, r1: np.ndarray, f1: np.ndarray) -> NSState:
+        """Close the step with the measured PS force r1 (n, m) and external force f1 (n, ndof)."""
+        s, h = self.s, 0.5 * self.dt
+        v_pred = st.v + h * st.a
+        rhs = f1 - u1 @ s.K.T - r1 @ s.B - v_pred @ s.C.T
+        a1 = rhs @ self._Meff_inv.T
+        return NSState(u1, v_pred + h * a1, a1)
+
+
+class ChenRicles(_Explicit):
+    def __init__(self, structure: Structure, dt: float):
+        super().__init__(structure, dt)
+        s = structure
+        lhs = 4 * s.M + 2 * dt * s.C + dt**2 * s.linear_stiffness
+        self._alpha = 4 * np.linalg.solve(lhs, s.M)  # alpha1 = alpha2
+
+    def predict(self, st: NSState) -> np.ndarray:
+        return st.u + self.dt * st.v + self.dt**2 * (st.a @ self._alpha.T)
+
+    def correct(self, st: NSState, u1: np.ndarray, r1: np.ndarray, f1: np.ndarray) -> NSState:
+        s = self.s
+        v1 = st.v + self.dt * (st.a @ self._alpha.T)
+        a1 = (f1 - u1 @ s.K.T - r1 @ s.B - v1 @ s.C.T) @ self._Minv.T
+        return NSState(u1, v1, a1)
+
+
+INTEGRATORS = {"central_difference": CentralDifference, "chen_ricles": ChenRicles}
+
+
+def make_integrator(name: str, structure: Structure, dt: float):
+    try:
+        return INTEGRATORS[name](structure, dt)
+    except KeyError:
+        known = sorted(INTEGRATORS)
+        raise ValueError(f"unknown integrator {name!r}; choose from {known}") from None

@@ -1,0 +1,96 @@
+"""The numerical substructure (masses, NS springs, damping) and its coupling to the PS.
+
+The PS elements enter the equation of motion M x'' + C x' + K x + B^T r = -M iota a_g through
+B (m x n): element e has elongation du_e = (B x)_e = x[j] - x[i] for dofs (i, j), so its
+restoring force acts -r on DOF i and +r on DOF j. Damping is built on the system linearised
+about the undeformed state (PS tangent = initial stiffness), as the paper does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import eigh
+
+from sstp_ros.config import DampingConfig, ExperimentConfig, Node
+
+
+def _incidence(pairs: list[list[Node]], n: int) -> np.ndarray:
+    """Rows map DOF displacements to element elongations (ground nodes are fixed)."""
+    B = np.zeros((len(pairs), n))
+    for row, (i, j) in enumerate(pairs):
+        if i != "ground":
+            B[row, i] -= 1.0
+        if j != "ground":
+            B[row, j] += 1.0
+    return B
+
+
+@dataclass(frozen=True)
+class Structure:
+    M: np.ndarray  # (n, n) mass [kg]
+    K: np.ndarray  # (n, n) NS linear stiffness [N/m]
+    C: np.ndarray  # (n, n) damping [N s/m]
+    B: np.ndarray  # (m, n) elongation of each PS element
+    iota: np.ndarray  # (n,) ground-motion influence vector
+    k_ps0: np.ndarray  # (m,) initial tangent of each PS element [N/m]
+    actuator_ids: tuple[str, ...]
+
+    @property
+    def n_dof(self) -> int:
+        return self.M.shape[0]
+
+    @property
+    def n_act(self) -> int:
+        return self.B.shape[0]
+
+    @property
+    def linear_stiffness(self) -> np.ndarray:
+        """NS springs plus the PS initial tangent: the stiffness the damping is built on."""
+        return self.K + self.B.T @ (self.k_ps0[:, None] * self.B)
+
+    def modes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Undamped circular frequencies [rad/s] and mass-normalised mode shapes (columns)."""
+        return undamped_modes(self.M, self.linear_stiffness)
+
+    def frequencies_hz(self) -> np.ndarray:
+        return self.modes()[0] / (2 * np.pi)
+
+    @classmethod
+    def from_config(cls, cfg: ExperimentConfig) -> Structure:
+        s = cfg.structure
+        n = len(s.masses)
+        M = np.diag(np.asarray(s.masses, dtype=float))
+        K = np.zeros((n, n))
+        for spring in s.springs:
+            b = _incidence([spring.dofs], n)
+            K += spring.k * (b.T @ b)
+        B = _incidence([e.dofs for e in cfg.specimen], n)
+        k_ps0 = np.array([initial_tangent(e.hs_model) for e in cfg.specimen])
+        iota = np.ones(n) if s.ground_influence is None else np.asarray(s.ground_influence, float)
+        K_lin = K + B.T @ (k_ps0[:, None] * B)
+        C = damping_matrix(M, K_lin, s.damping)
+        return cls(M, K, C, B, iota, k_ps0, tuple(e.name for e in cfg.specimen))
+
+
+def initial_tangent(model_cfg) -> float:
+    """Tangent of a virgin PS element at zero force: A for Bouc-Wen, k for linear."""
+    return float(model_cfg.A if model_cfg.type == "bouc_wen" else model_cfg.k)
+
+
+def undamped_modes(M: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    lam, Phi = eigh(K, M)  # eigh normalises Phi^T M Phi = I
+    if np.any(lam <= 0):
+        raise ValueError(f"structure is not stable: eigenvalues {lam} (is it restrained?)")
+    return np.sqrt(lam), Phi
+
+
+def damping_matrix(M: np.ndarray, K: np.ndarray, cfg: DampingConfig) -> np.ndarray:
+    """Uniform modal damping C = M Phi diag(2 zeta w) Phi^T M, or Rayleigh a0 M + a1 K."""
+    w, Phi = undamped_modes(M, K)
+    if cfg.model == "modal":
+        return M @ Phi @ np.diag(2 * cfg.zeta * w) @ Phi.T @ M
+    wi, wj = w[cfg.modes[0] - 1], w[cfg.modes[1] - 1]
+    a0, a1 = 2 * cfg.zeta * wi * wj / (wi + wj), 2 * cfg.zeta / (wi + wj)
+    return a0 * M + a1 * K

@@ -1,0 +1,196 @@
+"""Start ROS nodes as separate processes and always stop them.
+
+There is no ros2 launch in the PyPI wheels, so this is our launcher: each node runs in its own
+session/process group (so the whole tree can be signalled), readiness is the node's
+``contract.ready_line`` on stdout, the PIDs go to a JSON PID file (``{"ns": 123, "ps": 124}``)
+so an operator or a later run can clean up after a crash, and stopping escalates
+SIGINT -> SIGTERM -> SIGKILL on the process group.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import tempfile
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sstp_ros.contract import ready_line
+
+
+class NodeStartError(RuntimeError):
+    """A node process exited or did not report ready in time; the message holds its log."""
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """What to run: ``argv`` (e.g. ``[python, -m, sstp_ros.cli, node, ps]``) and its env."""
+
+    name: str
+    argv: Sequence[str]
+    env: Mapping[str, str] | None = None
+    ready_timeout: float = 30.0
+
+
+@dataclass
+class NodeProcess:
+    """A started node: its Popen and the log file that holds its stdout and stderr."""
+
+    name: str
+    popen: subprocess.Popen
+    log_path: Path
+    _log_file: object = field(repr=False, default=None)
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def log(self) -> str:
+        """Everything the process printed so far (stdout and stderr interleaved)."""
+        try:
+            return self.log_path.read_text(errors="replace")
+        except FileNotFoundError:
+            return ""
+
+    def alive(self) -> bool:
+        return self.popen.poll() is None
+
+
+def start_node(spec: NodeSpec, log_dir: Path) -> NodeProcess:
+    """Start one node in its own process group and wait for its readiness line.
+
+    Output goes to a file rather than a pipe so that a chatty node can never block on a full
+    pipe, and the log survives for diagnosis. Raises NodeStartError (after stopping the
+    process) if it exits or stays silent past ``spec.ready_timeout``.
+    """
+    log_path = Path(log_dir) / f"{spec.name}.log"
+    log_file = open(log_path, "wb")  # noqa: SIM115 - owned by NodeProcess, closed in stop
+    env = dict(os.environ if spec.env is None else spec.env)
+    env["PYTHONUNBUFFERED"] = "1"
+    popen = subprocess.Popen(
+        list(spec.argv),
+        env=env,
+        stdin=subprocess.DEVNULL,
+        stdout=log_file,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    proc = NodeProcess(spec.name, popen, log_path, log_file)
+    token = ready_line(spec.name)
+    deadline = time.monotonic() + spec.ready_timeout
+    while True:
+        if token in proc.log():
+            return proc
+        if not proc.alive():
+            stop_node(proc)
+            raise NodeStartError(
+                f"node {spec.name!r} exited with {popen.returncode} before ready:\n{proc.log()}"
+            )
+        if time.monotonic() > deadline:
+            stop_node(proc)
+            raise NodeStartError(
+                f"node {spec.name!r} not ready after {spec.ready_timeout} s:\n{proc.log()}"
+            )
+        time.sleep(0.02)
+
+
+def _signal_group(pid: int, sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(pid, sig)
+
+
+def stop_node(proc: NodeProcess, *, grace: float = 5.0) -> int | None:
+    """Stop a node: SIGINT (clean shutdown), then SIGTERM, then SIGKILL, each to its group.
+
+    Each step waits up to ``grace`` seconds. Returns the exit code (None only if even SIGKILL
+    did not reap it, which would mean an uninterruptible process).
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        if proc.popen.poll() is not None:
+            break
+        _signal_group(proc.pid, sig)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.popen.wait(timeout=grace)
+    # The leader may be gone while children in its group linger: make sure they die too.
+    _signal_group(proc.pid, signal.SIGKILL)
+    if proc._log_file is not None:
+        proc._log_file.close()
+        proc._log_file = None
+    return proc.popen.poll()
+
+
+def write_pid_file(path: Path, procs: Mapping[str, NodeProcess]) -> None:
+    """Write ``{name: pid}`` atomically (a reader never sees a half-written file)."""
+    path = Path(path)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps({name: p.pid for name, p in procs.items()}))
+    tmp.replace(path)
+
+
+def kill_from_pid_file(path: Path, *, grace: float = 2.0) -> list[int]:
+    """Clean up after a crashed launcher: signal every process group in a PID file.
+
+    Escalates SIGINT -> SIGTERM -> SIGKILL; returns the PIDs found and removes the file.
+    """
+    path = Path(path)
+    try:
+        pids = [int(pid) for pid in json.loads(path.read_text()).values()]
+    except FileNotFoundError:
+        return []
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        alive = [pid for pid in pids if _pid_alive(pid)]
+        if not alive:
+            break
+        for pid in alive:
+            _signal_group(pid, sig)
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline and any(_pid_alive(pid) for pid in alive):
+            time.sleep(0.05)
+    path.unlink(missing_ok=True)
+    return pids
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+@contextlib.contextmanager
+def running_nodes(
+    specs: Sequence[NodeSpec],
+    *,
+    pid_file: Path | None = None,
+    log_dir: Path | None = None,
+    grace: float = 5.0,
+) -> Iterator[dict[str, NodeProcess]]:
+    """Run nodes for the duration of a ``with`` block; they are stopped however it exits.
+
+    Nodes start in order, each waited on before the next; the PID file is rewritten after
+    each start (so a crash mid-start still leaves every started PID on disk) and removed once
+    all are stopped (in reverse order).
+    """
+    procs: dict[str, NodeProcess] = {}
+    with contextlib.ExitStack() as stack:
+        if log_dir is None:
+            log_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="sstp-")))
+        try:
+            for spec in specs:
+                procs[spec.name] = start_node(spec, log_dir)
+                if pid_file is not None:
+                    write_pid_file(pid_file, procs)
+            yield procs
+        finally:
+            for proc in reversed(list(procs.values())):
+                stop_node(proc, grace=grace)
+            if pid_file is not None:
+                Path(pid_file).unlink(missing_ok=True)

@@ -1,0 +1,1 @@
+"""Figures and summaries; matplotlib only, written as PNG (no display needed)."""

@@ -1,0 +1,71 @@
+"""Fixtures for ROS tests: an isolated DDS environment and an rclpy context for client nodes.
+
+Every test session gets its own ROS_DOMAIN_ID (from the pytest PID, in 1..101) and
+localhost-only discovery, so concurrent runs and other ROS systems on the network never see
+each other. Node processes started by tests inherit ``ros_env_vars``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from sstp_ros import ros_env
+
+ROOT = Path(__file__).resolve().parents[1]
+ROS_TEST_LIMIT = 90  # seconds
+
+
+@pytest.fixture(scope="session")
+def ros_domain_id() -> int:
+    return ros_env.domain_id_for(os.getpid())
+
+
+@pytest.fixture(scope="session")
+def ros_env_vars(ros_domain_id: int) -> dict[str, str]:
+    """The isolated environment, applied to this process and returned for child processes.
+
+    Children also get the project root and test/ on PYTHONPATH so they import this checkout
+    and test-only model factories.
+    """
+    env = ros_env.apply_isolated_env(ros_domain_id)
+    paths = [str(ROOT), str(ROOT / "test"), env.get("PYTHONPATH", "")]
+    env["PYTHONPATH"] = os.pathsep.join(p for p in paths if p)
+    return env
+
+
+@pytest.fixture
+def rclpy_context(ros_env_vars: dict[str, str], ros_domain_id: int) -> Iterator[object]:
+    """A private rclpy Context (not the global one), shut down after the test."""
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=ros_domain_id)
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture(autouse=True)
+def _bounded_ros_test(request: pytest.FixtureRequest) -> Iterator[None]:
+    """Hard upper bound for ROS tests (no pytest-timeout here): SIGALRM fails a hung test."""
+    if request.node.get_closest_marker("ros") is None:
+        yield
+        return
+
+    def expire(signum: int, frame: object) -> None:
+        raise TimeoutError(f"{request.node.nodeid} exceeded {ROS_TEST_LIMIT} s")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.alarm(ROS_TEST_LIMIT)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)

@@ -1,0 +1,199 @@
+"""Physics checked against the paper's numbers and an independent solve_ivp reference."""
+
+import numpy as np
+import pytest
+from reference import reference_responses
+
+from sstp_ros.config import load_experiment, parse_experiment
+from sstp_ros.physics.actuator import ActuatorFault
+from sstp_ros.physics.emulator import EmulatedPS
+from sstp_ros.physics.ground_motion import Pulse
+from sstp_ros.physics.restoring import build_restoring, virgin_state
+from sstp_ros.physics.simulate import simulate
+from sstp_ros.physics.structure import Structure
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_experiment()
+
+
+def test_eigenfrequencies_match_paper(cfg):
+    f = Structure.from_config(cfg).frequencies_hz()
+    np.testing.assert_allclose(f, [0.454, 1.611], atol=6e-4)
+
+
+def test_modal_damping_is_uniform(cfg):
+    s = Structure.from_config(cfg)
+    w, Phi = s.modes()
+    modal_c = Phi.T @ s.C @ Phi
+    np.testing.assert_allclose(modal_c, np.diag(2 * 0.05 * w), atol=1e-10)
+
+
+def test_rayleigh_damping_hits_target_modes():
+    s = Structure.from_config(load_experiment("config/structure_frame2.yaml"))
+    w, Phi = s.modes()
+    np.testing.assert_allclose(np.diag(Phi.T @ s.C @ Phi) / (2 * w), [0.05, 0.05], rtol=1e-10)
+
+
+@pytest.mark.parametrize("vp,tp", [(0.177, 0.957), (0.44, 2.2), (0.607, 3.098)])
+def test_pulse_residual_displacement_is_zero(vp, tp):
+    p = Pulse.of(vp, tp)
+    t = np.linspace(0, 2.41 * tp, 200001)
+    v = p.velocity(t)[0]
+    disp = np.trapezoid(v, t)
+    assert abs(disp) < 1e-8 * vp * tp
+    assert np.max(np.abs(v)) > 0.3 * vp  # not trivially zero
+
+
+def test_pulse_acceleration_is_derivative_of_velocity():
+    p = Pulse.of([0.3, 0.5], [1.2, 2.8])
+    t = np.linspace(0, 8, 80001)
+    numeric = np.gradient(p.velocity(t), t, axis=1)
+    analytic = p.acceleration(t)
+    np.testing.assert_allclose(analytic, numeric, atol=1e-4 * np.abs(analytic).max())
+
+
+def _push(model, path):
+    st = virgin_state(1, 1)
+    rs, es = [0.0], [0.0]
+    for du in path[1:]:
+        st = model.advance(st, np.array([[du]]))
+        rs.append(st.r[0, 0])
+        es.append(st.energy[0, 0])
+    return np.array(rs), np.array(es), st
+
+
+def test_bouc_wen_virgin_ultimate_force(cfg):
+    model = build_restoring([cfg.specimen[0].cs_model])
+    r, _, _ = _push(model, np.linspace(0, 0.4, 4001))
+    assert model.ultimate_force[0] == pytest.approx(4e5 / 30)
+    assert r[-1] == pytest.approx(4e5 / 30, rel=1e-4)
+    assert r[-1] <= 4e5 / 30
+
+
+def test_degraded_spring_saturates_at_alpha_times_ultimate(cfg):
+    model = build_restoring([cfg.specimen[0].hs_model])
+    r, _, _ = _push(model, np.linspace(0, 0.5, 5001))
+    assert r[-1] == pytest.approx(0.8 * 4e5 / 30, rel=1e-4)
+
+
+def test_degradation_factor_is_piecewise(cfg):
+    model = build_restoring([cfg.specimen[0].hs_model])
+    s = np.array([0.0, 0.010, 0.0175, 0.025, 0.1])
+    np.testing.assert_allclose(model.degradation(s), [1.0, 1.0, 0.9, 0.8, 0.8], atol=1e-12)
+    classical = build_restoring([cfg.specimen[0].cs_model])
+    np.testing.assert_array_equal(classical.degradation(s), np.ones(5))
+
+
+def test_energy_equals_loop_area(cfg):
+    model = build_restoring([cfg.specimen[0].hs_model])
+    t = np.linspace(0, 3, 30001)
+    path = 0.03 * np.sin(2 * np.pi * t) * np.minimum(t, 1.0)
+    r, e, _ = _push(model, path)
+    area = np.trapezoid(r, path)  # independent quadrature of r d(du)
+    assert e[-1] > 100.0
+    assert e[-1] == pytest.approx(area, rel=1e-6)
+
+
+@pytest.mark.parametrize("model", ["hs", "cs"])
+def test_responses_agree_with_solve_ivp(cfg, model):
+    s = Structure.from_config(cfg)
+    p = Pulse.of(0.44, 2.2)
+    spec = cfg.specimen[0].hs_model if model == "hs" else cfg.specimen[0].cs_model
+    bw = spec.model_dump()
+    ref = reference_responses(
+        s.M, s.C, s.K, s.B, s.iota, lambda t: p.acceleration(np.array([t]))[0, 0], bw, 20.0
+    )
+    got = simulate(cfg, 0.44, 2.2, model).responses
+    for key, value in ref.items():
+        assert got[key][0] == pytest.approx(value, rel=5e-3), key
+
+
+def test_hs_and_cs_differ_at_paper_point(cfg):
+    hs = simulate(cfg, 0.44, 2.2, "hs").responses
+    cs = simulate(cfg, 0.44, 2.2, "cs").responses
+    assert hs["peak_du"][0] > 1.2 * cs["peak_du"][0]  # degradation softens the specimen
+
+
+def test_vectorised_equals_scalar(cfg):
+    vp, tp = np.array([0.2, 0.44, 0.6]), np.array([1.0, 2.2, 3.0])
+    batch = simulate(cfg, vp, tp, "hs").responses
+    for i in range(3):
+        one = simulate(cfg, vp[i], tp[i], "hs").responses
+        for key in one:
+            assert batch[key][i] == pytest.approx(one[key][0], rel=1e-12)
+
+
+def test_chen_ricles_agrees_with_central_difference(cfg):
+    cr = cfg.model_copy(
+        update={"simulation": cfg.simulation.model_copy(update={"integrator": "chen_ricles"})}
+    )
+    a = simulate(cfg, 0.5, 2.0, "hs").responses
+    b = simulate(cr, 0.5, 2.0, "hs").responses
+    for key in a:
+        assert b[key][0] == pytest.approx(a[key][0], rel=5e-3)
+
+
+def test_chen_ricles_is_stable_where_central_difference_is_not(cfg):
+    linear = {"type": "linear", "k": 4.0e5}
+    data = cfg.model_dump()
+    data["specimen"][0]["cs_model"] = linear
+    data["simulation"].update(dt=0.25, integrator="central_difference")
+    cd = parse_experiment(data)
+    data["simulation"]["integrator"] = "chen_ricles"
+    cr = parse_experiment(data)
+    # dt = 0.25 s > 2 / w2 = 0.198 s: central difference diverges until the stroke limit trips
+    with pytest.raises(ActuatorFault, match="stroke|rate"):
+        simulate(cd, 0.3, 2.0, "cs")
+    assert simulate(cr, 0.3, 2.0, "cs").responses["peak_du"][0] < 0.1
+
+
+def test_two_storey_frame_runs_with_two_actuators():
+    frame = load_experiment("config/structure_frame2.yaml")
+    res = simulate(frame, 0.44, 2.2, "hs", record=True)
+    assert res.history["du"].shape == (1, res.steps + 1, 2)
+    assert np.all(np.abs(res.history["du"]).max(axis=1) > 1e-3)  # both storeys deform
+
+
+def test_emulator_noise_and_lag_change_but_do_not_break_the_test(cfg):
+    ideal = simulate(cfg, 0.44, 2.2, "hs").responses
+    lab = simulate(cfg, 0.44, 2.2, "hs", ideal=False, seed=3).responses
+    lab_again = simulate(cfg, 0.44, 2.2, "hs", ideal=False, seed=3).responses
+    for key in ideal:
+        assert lab[key][0] != ideal[key][0]
+        assert lab[key][0] == pytest.approx(ideal[key][0], rel=0.05)
+        assert lab_again[key][0] == lab[key][0]  # seeded: reproducible
+
+
+def test_lag_plant_follows_a_step_exponentially(cfg):
+    lag = cfg.actuator.model_copy(update={"plant": "lag", "tau": 0.01})
+    ps = EmulatedPS(build_restoring([cfg.specimen[0].hs_model]), ("act1",), 0.001, actuator=lag)
+    reached = [ps.plant.advance(np.array([[1e-3]]))[0, 0] for _ in range(10)]
+    assert reached[-1] == pytest.approx(1e-3 * (1 - np.exp(-1.0)), rel=1e-12)
+
+
+def test_delay_plant_shifts_by_whole_steps(cfg):
+    delay = cfg.actuator.model_copy(update={"plant": "delay", "delay": 0.003})
+    ps = EmulatedPS(build_restoring([cfg.specimen[0].hs_model]), ("act1",), 0.001, actuator=delay)
+    out = [ps.plant.advance(np.array([[k * 1e-4]]))[0, 0] for k in range(1, 7)]
+    np.testing.assert_allclose(out, [0, 0, 0, 1e-4, 2e-4, 3e-4])
+
+
+@pytest.mark.parametrize(
+    "command,fragment",
+    [([np.nan], "non-finite"), ([np.inf], "non-finite"), ([0.3], "stroke"), ([0.01], "rate")],
+)
+def test_emulator_refuses_bad_commands(cfg, command, fragment):
+    ps = EmulatedPS.from_config(cfg, "hs", ideal=True)
+    assert fragment in ps.check_command(np.array(command))
+
+
+def test_force_limit_trips_and_holds(cfg):
+    weak = cfg.actuator.model_copy(update={"force": 100.0})
+    ps = EmulatedPS(build_restoring([cfg.specimen[0].hs_model]), ("act1",), 0.001, actuator=weak)
+    with pytest.raises(ActuatorFault, match="force"):
+        for k in range(1, 100):
+            ps.respond(np.array([k * 1e-4]))
+    with pytest.raises(ActuatorFault, match="holding"):
+        ps.respond(np.array([0.0]))
