@@ -1,0 +1,420 @@
+"""rosbag2-compatible MCAP bags: writing, reading, and recovering after a crash. ROS-free.
+
+A bag is what ``ros2 bag record -s mcap`` makes (Jazzy, metadata version 9): a directory
+``<name>/`` with ``<name>_0.mcap`` and, once closed, ``metadata.yaml``. The MCAP file has
+profile ``ros2``; one schema per type (name ``pkg/msg/Type``, encoding ``ros2msg``, data = the
+full definition from :mod:`sstp_ros.msg_definitions`); one channel per topic (message
+encoding ``cdr``, metadata ``offered_qos_profiles`` and ``topic_type_hash``); messages with
+log_time = receive time and publish_time = the publisher's source timestamp (ns since the
+epoch); zstd chunks; and on close a ``rosbag2`` metadata record, the summary and the footer.
+
+Crash safety: a chunk is written and flushed to the OS once it holds ``chunk_size`` bytes or
+is ``flush_period`` old, so a SIGKILL loses at most the chunk in progress. Such a file has no
+summary or footer: :func:`read_messages` with ``tolerant=True`` streams it up to its last
+complete chunk, and :func:`reindex` rewrites it as a complete bag (like ``ros2 bag reindex``).
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import time
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import yaml
+import zstandard
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from sstp_ros import msg_definitions
+
+ROS_DISTRO = "jazzy"
+METADATA_VERSION = 9
+STORAGE_ID = "mcap"
+PROFILE = "ros2"
+SCHEMA_ENCODING = "ros2msg"
+MESSAGE_ENCODING = "cdr"
+LIBRARY = "sstp_ros bag"
+#: Chunks of ~64 KiB: at 1 kHz of ~100-byte messages that is well under a second of data.
+DEFAULT_CHUNK_SIZE = 64 * 1024
+#: Slow topics (/diagnostics at 1 Hz) would otherwise sit in an unwritten chunk for minutes.
+DEFAULT_FLUSH_PERIOD = 1.0
+#: How a stream read of a cut file fails at the cut (short read, garbage length, bad chunk).
+_TRUNCATION_ERRORS = (McapError, struct.error, EOFError, ValueError, zstandard.ZstdError)
+#: RMW's "infinite" duration as rosbag2 writes it (sec, nsec of INT64_MAX ns).
+INFINITE = {"sec": 9223372036, "nsec": 854775807}
+
+
+def qos_dict(
+    *,
+    reliability: str = "reliable",
+    durability: str = "volatile",
+    history: str = "unknown",
+    depth: int = 0,
+    deadline_ns: int | None = None,
+    lifespan_ns: int | None = None,
+    liveliness: str = "automatic",
+    liveliness_lease_duration_ns: int | None = None,
+    avoid_ros_namespace_conventions: bool = False,
+) -> dict[str, Any]:
+    """One offered QoS profile in rosbag2's v9 form (None durations = infinite).
+
+    History and depth are not part of DDS discovery, so for a remote publisher they are
+    ``unknown``/0, exactly as rosbag2 records them.
+    """
+
+    def duration(ns: int | None) -> dict[str, int]:
+        if ns is None or ns >= 2**63 - 1:
+            return dict(INFINITE)
+        return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+    return {
+        "history": history,
+        "depth": int(depth),
+        "reliability": reliability,
+        "durability": durability,
+        "deadline": duration(deadline_ns),
+        "lifespan": duration(lifespan_ns),
+        "liveliness": liveliness,
+        "liveliness_lease_duration": duration(liveliness_lease_duration_ns),
+        "avoid_ros_namespace_conventions": bool(avoid_ros_namespace_conventions),
+    }
+
+
+def dump_qos(profiles: Sequence[Mapping[str, Any]]) -> str:
+    """The ``offered_qos_profiles`` channel-metadata text (a YAML list, "" when none)."""
+    if not profiles:
+        return ""
+    return yaml.safe_dump([dict(p) for p in profiles], sort_keys=False).strip()
+
+
+def bag_file_name(bag_dir: Path) -> str:
+    """rosbag2's name of the first (only) storage file of a bag directory."""
+    return f"{Path(bag_dir).name}_0.mcap"
+
+
+@dataclass
+class _Topic:
+    name: str
+    msgtype: str
+    channel_id: int
+    offered_qos: list[dict[str, Any]]
+    type_hash: str
+    count: int = 0
+
+
+@dataclass
+class BagWriter:
+    """Write one rosbag2 bag directory; use as a context manager or call :meth:`close`.
+
+    Not thread-safe: one thread (the recorder's writer thread) owns it.
+    """
+
+    bag_dir: Path
+    file_name: str | None = None
+    chunk_size: int = DEFAULT_CHUNK_SIZE
+    flush_period: float = DEFAULT_FLUSH_PERIOD
+    custom_data: Mapping[str, str] | None = None
+    _topics: dict[str, _Topic] = field(default_factory=dict, init=False, repr=False)
+    _schemas: dict[str, int] = field(default_factory=dict, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.bag_dir = Path(self.bag_dir)
+        self.bag_dir.mkdir(parents=True, exist_ok=True)
+        self.path = self.bag_dir / (self.file_name or bag_file_name(self.bag_dir))
+        if self.path.exists() or (self.bag_dir / "metadata.yaml").exists():
+            raise FileExistsError(f"{self.bag_dir} already holds a bag")
+        self._file = open(self.path, "xb")  # noqa: SIM115 - closed in close()
+        # The mcap Writer only cuts a chunk when it is full and never flushes the file; we cut
+        # chunks ourselves (size or age) with flush(), so each one reaches the OS whole.
+        self._writer = Writer(self._file, chunk_size=2**62, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library=LIBRARY)
+        self._pending = 0
+        self._chunk_started = time.monotonic()
+        self._start_ns: int | None = None
+        self._end_ns = 0
+        self.closed = False
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def message_count(self, topic: str | None = None) -> int:
+        """Messages written so far (on one topic, or in all)."""
+        if topic is not None:
+            return self._topics[topic].count
+        return sum(t.count for t in self._topics.values())
+
+    def add_topic(
+        self,
+        topic: str,
+        msgtype: str,
+        *,
+        offered_qos: Sequence[Mapping[str, Any]] = (),
+        type_hash: str | None = None,
+        definition: str | None = None,
+    ) -> None:
+        """Declare a topic (idempotent). The definition defaults to the installed .msg files.
+
+        ``type_hash`` defaults to the RIHS01 hash installed with the type.
+        """
+        if topic in self._topics:
+            return
+        msgtype = msg_definitions.normalize_type(msgtype)
+        schema_id = self._schemas.get(msgtype)
+        if schema_id is None:
+            text = msg_definitions.full_definition(msgtype) if definition is None else definition
+            schema_id = self._writer.register_schema(msgtype, SCHEMA_ENCODING, text.encode())
+            self._schemas[msgtype] = schema_id
+        if type_hash is None:
+            type_hash = msg_definitions.type_hash(msgtype)
+        qos = [dict(p) for p in offered_qos]
+        channel_id = self._writer.register_channel(
+            topic,
+            MESSAGE_ENCODING,
+            schema_id,
+            {"offered_qos_profiles": dump_qos(qos), "topic_type_hash": type_hash},
+        )
+        self._topics[topic] = _Topic(topic, msgtype, channel_id, qos, type_hash)
+
+    def write(
+        self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None:
+        """Append one serialised (CDR) message exactly as received; the topic must exist.
+
+        The MCAP sequence number is the message's index on its topic in this bag (gaps never
+        occur in a bag; DDS loss shows in the publisher's stamps instead).
+        """
+        info = self._topics[topic]
+        self._writer.add_message(
+            info.channel_id,
+            log_time=log_time_ns,
+            data=data,
+            publish_time=log_time_ns if publish_time_ns is None else publish_time_ns,
+            sequence=info.count & 0xFFFFFFFF,
+        )
+        info.count += 1
+        if self._start_ns is None or log_time_ns < self._start_ns:
+            self._start_ns = log_time_ns
+        self._end_ns = max(self._end_ns, log_time_ns)
+        self._pending += len(data) + 31  # the Message record's fixed overhead
+        if self._pending >= self.chunk_size:
+            self.flush()
+
+    def flush_if_due(self) -> None:
+        """Write the chunk in progress if it is older than ``flush_period`` (call when idle)."""
+        if self._pending and time.monotonic() - self._chunk_started >= self.flush_period:
+            self.flush()
+
+    def flush(self) -> None:
+        """Close the chunk in progress and hand it to the OS (it survives a SIGKILL)."""
+        self._writer.flush()
+        self._pending = 0
+        self._chunk_started = time.monotonic()
+
+    def metadata(self) -> dict[str, Any]:
+        """The ``rosbag2_bagfile_information`` mapping for what has been written so far."""
+        start = self._start_ns or 0
+        duration = self._end_ns - start if self._start_ns is not None else 0
+        count = self.message_count()
+        name = self.path.name
+        return {
+            "version": METADATA_VERSION,
+            "storage_identifier": STORAGE_ID,
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": count,
+            "topics_with_message_count": [
+                {
+                    "topic_metadata": {
+                        "name": t.name,
+                        "type": t.msgtype,
+                        "serialization_format": MESSAGE_ENCODING,
+                        "offered_qos_profiles": t.offered_qos,
+                        "type_description_hash": t.type_hash,
+                    },
+                    "message_count": t.count,
+                }
+                for t in self._topics.values()
+            ],
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [name],
+            "files": [
+                {
+                    "path": name,
+                    "starting_time": {"nanoseconds_since_epoch": start},
+                    "duration": {"nanoseconds": duration},
+                    "message_count": count,
+                }
+            ],
+            "custom_data": dict(self.custom_data) if self.custom_data else None,
+            "ros_distro": ROS_DISTRO,
+        }
+
+    def close(self) -> dict[str, Any]:
+        """Finish the MCAP (rosbag2 record, summary, footer), write metadata.yaml; idempotent.
+
+        Returns the bag metadata. metadata.yaml is written last and atomically, so its
+        presence means the .mcap is complete.
+        """
+        info = self.metadata()
+        if self.closed:
+            return info
+        self._writer.add_metadata(
+            "rosbag2", {"serialized_metadata": yaml.safe_dump(info, sort_keys=False)}
+        )
+        self._writer.finish()
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._file.close()
+        tmp = self.bag_dir / "metadata.yaml.tmp"
+        tmp.write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False))
+        tmp.replace(self.bag_dir / "metadata.yaml")
+        self.closed = True
+        return info
+
+
+# --- reading ----------------------------------------------------------------------------------
+class RawMessage(NamedTuple):
+    """One stored message: its topic, times (ns) and the CDR bytes as received."""
+
+    topic: str
+    log_time_ns: int
+    publish_time_ns: int
+    data: bytes
+
+
+def mcap_path(bag_path: Path) -> Path:
+    """The .mcap file of a bag directory (or the path itself if it is a file)."""
+    bag_path = Path(bag_path)
+    if bag_path.is_file():
+        return bag_path
+    meta = bag_path / "metadata.yaml"
+    if meta.exists():
+        info = load_metadata(bag_path)
+        return bag_path / Path(info["relative_file_paths"][0]).name
+    files = sorted(bag_path.glob("*.mcap"))
+    if not files:
+        raise FileNotFoundError(f"no .mcap file in {bag_path}")
+    return files[0]
+
+
+def load_metadata(bag_dir: Path) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` mapping of a closed bag's metadata.yaml."""
+    text = (Path(bag_dir) / "metadata.yaml").read_text()
+    return yaml.safe_load(text)["rosbag2_bagfile_information"]
+
+
+def _stream_records(path: Path) -> Iterator[Schema | Channel | Message]:
+    """Schemas, channels and messages in file order, stopping at the first incomplete record.
+
+    A file cut by a crash ends mid-record: the stream reader fails there (short read, a
+    length that does not parse, a chunk that does not decompress); all before it is whole.
+    """
+    with open(path, "rb") as stream:
+        try:
+            for record in StreamReader(stream, validate_crcs=True).records:
+                if isinstance(record, Schema | Channel | Message):
+                    yield record
+        except _TRUNCATION_ERRORS:
+            return
+
+
+def _iter_raw(
+    path: Path, topics: set[str] | None, tolerant: bool
+) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    if not tolerant:
+        with open(path, "rb") as stream:
+            reader = make_reader(stream)
+            yield from reader.iter_messages(topics=sorted(topics) if topics else None)
+        return
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    for record in _stream_records(path):
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        else:
+            channel = channels[record.channel_id]
+            if topics is None or channel.topic in topics:
+                yield schemas.get(channel.schema_id), channel, record
+
+
+def read_messages(
+    bag_path: Path, topics: Iterable[str] | None = None, *, tolerant: bool = False
+) -> Iterator[RawMessage]:
+    """Raw messages of a bag (directory or .mcap file), in log-time order per chunk.
+
+    ``tolerant=True`` reads a file without summary or footer (a recorder that was killed) up
+    to its last complete chunk instead of raising.
+    """
+    wanted = set(topics) if topics is not None else None
+    for _, channel, message in _iter_raw(mcap_path(bag_path), wanted, tolerant):
+        yield RawMessage(channel.topic, message.log_time, message.publish_time, message.data)
+
+
+def read_decoded(
+    bag_path: Path, topics: Iterable[str] | None = None, *, tolerant: bool = False
+) -> Iterator[tuple[str, int, int, Any]]:
+    """(topic, log_time_ns, publish_time_ns, message) decoded from the stored schemas.
+
+    Uses ``mcap_ros2`` (no ROS needed); messages are its dynamic objects with the .msg field
+    names (``msg.header.stamp.sec``, ``msg.position``).
+    """
+    from mcap_ros2.decoder import DecoderFactory
+
+    factory = DecoderFactory()
+    decoders: dict[int, Any] = {}
+    wanted = set(topics) if topics is not None else None
+    for schema, channel, message in _iter_raw(mcap_path(bag_path), wanted, tolerant):
+        decoder = decoders.get(channel.id)
+        if decoder is None:
+            decoder = factory.decoder_for(channel.message_encoding, schema)
+            decoders[channel.id] = decoder
+        yield channel.topic, message.log_time, message.publish_time, decoder(message.data)
+
+
+def reindex(bag_dir: Path) -> dict[str, Any]:
+    """Make a crashed recording a complete bag again (like ``ros2 bag reindex``).
+
+    Reads the .mcap tolerantly (up to its last complete chunk), rewrites it complete under
+    the same name with the same schemas, channels and messages, writes metadata.yaml, and
+    returns the metadata. The damaged original is removed only once the copy is closed.
+    """
+    bag_dir = Path(bag_dir)
+    src = mcap_path(bag_dir)
+    damaged = src.with_name(src.name + ".damaged")
+    src.replace(damaged)
+    schemas: dict[int, Schema] = {}
+    topics: dict[int, str] = {}
+    with BagWriter(bag_dir, file_name=src.name) as out:
+        for record in _stream_records(damaged):
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                schema = schemas[record.schema_id]
+                out.add_topic(
+                    record.topic,
+                    schema.name,
+                    offered_qos=yaml.safe_load(record.metadata.get("offered_qos_profiles", ""))
+                    or [],
+                    type_hash=record.metadata.get("topic_type_hash", ""),
+                    definition=schema.data.decode(),
+                )
+                topics[record.id] = record.topic
+            else:
+                out.write(
+                    topics[record.channel_id], record.data, record.log_time, record.publish_time
+                )
+    damaged.unlink()
+    return out.metadata()

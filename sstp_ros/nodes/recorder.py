@@ -1,0 +1,301 @@
+"""Recorder node ``recorder``: all topics to a rosbag2-compatible MCAP bag (``ros2 bag record``).
+
+There is no rosbag2 in the PyPI wheels, so this is ours. It polls the graph (every
+``--discovery-period`` s) and subscribes to each new topic that passes the include/exclude
+filters once it has a publisher, with the QoS rosbag2 would pick from the offered profiles:
+reliable only if every publisher is reliable, transient-local only if every one is (so a
+recorder never fails to match a publisher, and never asks for history nobody keeps).
+
+Subscriptions are ``raw=True``: the CDR bytes DDS delivered are stored as they are (rclpy's
+``serialize_message`` appends uninitialised padding that strict readers reject). The
+executor thread only queues (topic, bytes, receive time, source time); a writer thread owns
+the :class:`~sstp_ros.bag.BagWriter` (chunking, zstd, flushing), so compression never delays
+a callback. A deep KEEP_LAST reader queue (``--depth``, default 1000 = 1 s at 1 kHz) absorbs
+executor stalls without ever back-pressuring the publishers, as KEEP_ALL would.
+
+SIGINT/SIGTERM close the bag cleanly (summary, metadata.yaml); after SIGKILL the file is
+readable up to its last complete chunk (``sstp_ros.bag.reindex`` completes it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import re
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+
+from sstp_ros import bag
+from sstp_ros import contract as c
+from sstp_ros.msg_definitions import DefinitionNotFoundError
+
+NODE_NAME = "recorder"
+DEFAULT_DEPTH = 1000
+DEFAULT_DISCOVERY_PERIOD = 0.2
+
+
+@dataclass(frozen=True)
+class TopicFilter:
+    """Which topics to record: all (default), listed names, or a regex; minus an exclude regex.
+
+    Hidden topics (a name segment starting with ``_``) are skipped, as rosbag2 does by default.
+    """
+
+    topics: frozenset[str] = frozenset()
+    regex: re.Pattern[str] | None = None
+    exclude: re.Pattern[str] | None = None
+
+    def __call__(self, topic: str) -> bool:
+        if any(part.startswith("_") for part in topic.split("/")):
+            return False
+        if self.exclude is not None and self.exclude.search(topic):
+            return False
+        if not self.topics and self.regex is None:
+            return True
+        return topic in self.topics or (self.regex is not None and bool(self.regex.search(topic)))
+
+
+def recording_qos(offered: Sequence[QoSProfile], depth: int = DEFAULT_DEPTH) -> QoSProfile:
+    """rosbag2's adaptation of the subscription QoS to the publishers' offered profiles."""
+    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE for q in offered)
+    latched = bool(offered) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def offered_qos_dict(q: QoSProfile) -> dict:
+    """A publisher's offered profile in the form bags store (:func:`sstp_ros.bag.qos_dict`)."""
+    return bag.qos_dict(
+        reliability=q.reliability.name.lower(),
+        durability=q.durability.name.lower(),
+        history=q.history.name.lower(),
+        depth=q.depth,
+        deadline_ns=q.deadline.nanoseconds,
+        lifespan_ns=q.lifespan.nanoseconds,
+        liveliness=q.liveliness.name.lower(),
+        liveliness_lease_duration_ns=q.liveliness_lease_duration.nanoseconds,
+        avoid_ros_namespace_conventions=q.avoid_ros_namespace_conventions,
+    )
+
+
+@dataclass(frozen=True)
+class _NewTopic:
+    topic: str
+    msgtype: str
+    offered_qos: list[dict]
+    type_hash: str
+
+
+@dataclass
+class BagThread:
+    """The writer thread: drains the queue into a BagWriter and closes it at the end."""
+
+    writer: bag.BagWriter
+    items: queue.SimpleQueue = field(default_factory=queue.SimpleQueue)
+    error: BaseException | None = None
+
+    def __post_init__(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="bag-writer", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        writer, items = self.writer, self.items
+        timeout = writer.flush_period / 2
+        try:
+            while True:
+                try:
+                    item = items.get(timeout=timeout)
+                except queue.Empty:
+                    writer.flush_if_due()
+                    continue
+                if item is None:
+                    break
+                if isinstance(item, _NewTopic):
+                    writer.add_topic(
+                        item.topic,
+                        item.msgtype,
+                        offered_qos=item.offered_qos,
+                        type_hash=item.type_hash,
+                    )
+                else:
+                    writer.write(*item)
+        except BaseException as exc:  # reported by stop(); the bag still closes
+            self.error = exc
+        finally:
+            writer.close()
+
+    def stop(self) -> dict:
+        """Write everything queued, close the bag, and return its metadata."""
+        self.items.put(None)
+        self._thread.join()
+        if self.error is not None:
+            raise RuntimeError(f"bag writer failed: {self.error!r}") from self.error
+        return self.writer.metadata()
+
+
+class Recorder(Node):
+    """Discovers topics and feeds their raw messages to a :class:`BagThread`."""
+
+    def __init__(
+        self,
+        sink: BagThread,
+        select: TopicFilter,
+        *,
+        depth: int = DEFAULT_DEPTH,
+        discovery_period: float = DEFAULT_DISCOVERY_PERIOD,
+    ) -> None:
+        super().__init__(NODE_NAME)
+        self._put = sink.items.put
+        self._select = select
+        self._depth = depth
+        self._subs: dict[str, object] = {}
+        self._skipped: set[str] = set()
+        self.discover()
+        self._timer = self.create_timer(discovery_period, self.discover)
+
+    def discover(self) -> None:
+        """Subscribe to every selected topic that now has a publisher."""
+        for topic, types in self.get_topic_names_and_types():
+            if topic in self._subs or topic in self._skipped or not self._select(topic):
+                continue
+            if len(types) != 1:
+                self._skip(topic, f"has several types {types}")
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue  # subscribe once someone publishes: their QoS decides ours
+            msgtype = types[0]
+            offered = [p.qos_profile for p in publishers]
+            type_hash = str(publishers[0].topic_type_hash)
+            try:
+                msg_class = _message_class(msgtype)
+                # Resolve the definition now, on this thread, so a missing .msg is a warning
+                # here rather than a crash in the writer thread.
+                bag.msg_definitions.full_definition(msgtype)
+            except (DefinitionNotFoundError, ImportError, AttributeError, ValueError) as exc:
+                self._skip(topic, f"type {msgtype} unavailable: {exc}")
+                continue
+            self._put(
+                _NewTopic(
+                    topic,
+                    msgtype,
+                    [offered_qos_dict(q) for q in offered],
+                    "" if type_hash == "INVALID" else type_hash,
+                )
+            )
+            self._subs[topic] = self.create_subscription(
+                msg_class,
+                topic,
+                self._callback(topic),
+                recording_qos(offered, self._depth),
+                raw=True,
+            )
+            self.get_logger().info(f"recording {topic} [{msgtype}]")
+
+    def _callback(self, topic: str) -> Callable[[bytes, dict], None]:
+        put = self._put
+
+        def on_message(data: bytes, info: dict) -> None:
+            put((topic, data, info["received_timestamp"], info["source_timestamp"]))
+
+        return on_message
+
+    def _skip(self, topic: str, reason: str) -> None:
+        self._skipped.add(topic)
+        self.get_logger().warning(f"not recording {topic}: {reason}")
+
+
+def _message_class(msgtype: str) -> type:
+    """The generated Python class of ``pkg/msg/Type`` (rclpy needs it even for raw data)."""
+    import importlib
+
+    package, kind, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def default_bag_dir() -> Path:
+    """rosbag2's default name: ``rosbag2_YYYY_MM_DD-HH_MM_SS`` in the working directory."""
+    return Path(datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S"))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="recorder", description="Record topics to a rosbag2-compatible MCAP bag."
+    )
+    parser.add_argument("-a", "--all", action="store_true", help="every topic (the default)")
+    parser.add_argument("--topics", nargs="+", default=[], metavar="T", help="exact names")
+    parser.add_argument("--regex", "-e", help="record topics matching this regex")
+    parser.add_argument("--exclude", "-x", help="skip topics matching this regex")
+    parser.add_argument("-o", "--output", type=Path, help="bag directory (must not hold a bag)")
+    parser.add_argument("--depth", type=int, default=DEFAULT_DEPTH, help="reader queue depth")
+    parser.add_argument(
+        "--chunk-size", type=int, default=bag.DEFAULT_CHUNK_SIZE, help="bytes per MCAP chunk"
+    )
+    parser.add_argument(
+        "--flush-period",
+        type=float,
+        default=bag.DEFAULT_FLUSH_PERIOD,
+        help="max seconds a message waits in an unwritten chunk",
+    )
+    parser.add_argument(
+        "--discovery-period", type=float, default=DEFAULT_DISCOVERY_PERIOD, help="seconds"
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Record until SIGINT/SIGTERM; prints ``contract.ready_line('recorder')`` once discovering.
+
+    ``argv`` may carry ``--ros-args`` after the recorder's own options.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(remove_ros_args(argv))
+    if args.all and (args.topics or args.regex):
+        parser.error("-a excludes --topics/--regex")
+    select = TopicFilter(
+        frozenset(args.topics),
+        re.compile(args.regex) if args.regex else None,
+        re.compile(args.exclude) if args.exclude else None,
+    )
+    out = args.output or default_bag_dir()
+    sink = BagThread(bag.BagWriter(out, chunk_size=args.chunk_size, flush_period=args.flush_period))
+    rclpy.init(args=argv)
+    node = None
+    executor = SingleThreadedExecutor()
+    try:
+        node = Recorder(sink, select, depth=args.depth, discovery_period=args.discovery_period)
+        executor.add_node(node)
+        print(c.ready_line(NODE_NAME), flush=True)
+        print(f"recording to {out}", flush=True)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        info = sink.stop()
+        print(f"closed {out}: {info['message_count']} messages", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
