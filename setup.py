@@ -28,6 +28,7 @@ setup(
         "matplotlib>=3.8",
         "pyyaml>=6.0",
         "pydantic>=2.6",
+        "numba>=0.59",
     ],
     extras_require={"test": ["pytest>=8", "ruff>=0.5", "rosbags>=0.10"]},
     zip_safe=True,

@@ -27,18 +27,20 @@ class ConfigError(ValueError):
     """A config that cannot be used; the message names file, key and value."""
 
 
-class _Strict(BaseModel):
+class StrictModel(BaseModel):
+    """Unknown keys and silent type coercion are errors: a typo must not become a default."""
+
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
 
-class SpringConfig(_Strict):
+class SpringConfig(StrictModel):
     """A linear NS spring between two nodes (a DOF index or 'ground')."""
 
     dofs: NodePair
     k: PositiveFloat
 
 
-class DampingConfig(_Strict):
+class DampingConfig(StrictModel):
     """Uniform modal damping, or Rayleigh damping matched at two modes (1-based)."""
 
     model: Literal["modal", "rayleigh"] = "modal"
@@ -46,14 +48,14 @@ class DampingConfig(_Strict):
     modes: Annotated[list[Annotated[int, Field(ge=1)]], Field(min_length=2, max_length=2)] = [1, 2]
 
 
-class StructureConfig(_Strict):
+class StructureConfig(StrictModel):
     masses: Annotated[list[PositiveFloat], Field(min_length=1)]
     springs: list[SpringConfig] = []
     damping: DampingConfig = DampingConfig()
     ground_influence: list[float] | None = None
 
 
-class DegradationConfig(_Strict):
+class DegradationConfig(StrictModel):
     """Stiffness deterioration f(s): 1 up to du1, linear to alpha at du2, alpha beyond."""
 
     du1: PositiveFloat
@@ -67,7 +69,7 @@ class DegradationConfig(_Strict):
         return self
 
 
-class BoucWenConfig(_Strict):
+class BoucWenConfig(StrictModel):
     type: Literal["bouc_wen"]
     A: PositiveFloat
     beta: float
@@ -82,7 +84,7 @@ class BoucWenConfig(_Strict):
         return self
 
 
-class LinearConfig(_Strict):
+class LinearConfig(StrictModel):
     type: Literal["linear"]
     k: PositiveFloat
 
@@ -90,7 +92,7 @@ class LinearConfig(_Strict):
 RestoringConfig = Annotated[BoucWenConfig | LinearConfig, Field(discriminator="type")]
 
 
-class ElementConfig(_Strict):
+class ElementConfig(StrictModel):
     """One PS element, driven by one actuator between two nodes; du = u[dofs[1]] - u[dofs[0]]."""
 
     name: Annotated[str, Field(min_length=1)]
@@ -99,14 +101,14 @@ class ElementConfig(_Strict):
     cs_model: RestoringConfig
 
 
-class PulseConfig(_Strict):
+class PulseConfig(StrictModel):
     type: Literal["pulse"] = "pulse"
     gamma_p: Annotated[float, Field(gt=1)] = 2.41
     nu: float = 2.56
     t0: float | None = None
 
 
-class AT2Config(_Strict):
+class AT2Config(StrictModel):
     type: Literal["at2"]
     file: str
     scale: float = 1.0
@@ -115,14 +117,14 @@ class AT2Config(_Strict):
 GroundMotionConfig = Annotated[PulseConfig | AT2Config, Field(discriminator="type")]
 
 
-class SimulationConfig(_Strict):
+class SimulationConfig(StrictModel):
     dt: PositiveFloat = 0.001
     duration: PositiveFloat = 20.0
     integrator: Literal["central_difference", "chen_ricles"] = "central_difference"
     substeps: Annotated[int, Field(ge=1)] | None = None
 
 
-class ActuatorConfig(_Strict):
+class ActuatorConfig(StrictModel):
     """Servo-actuator control plant and its safety limits (all actuators alike)."""
 
     plant: Literal["ideal", "lag", "delay", "lag_delay"] = "ideal"
@@ -133,12 +135,12 @@ class ActuatorConfig(_Strict):
     force: PositiveFloat = 1.0e5
 
 
-class NoiseConfig(_Strict):
+class NoiseConfig(StrictModel):
     displacement_std: NonNegativeFloat = 0.0
     force_std: NonNegativeFloat = 0.0
 
 
-class BoundsConfig(_Strict):
+class BoundsConfig(StrictModel):
     vp: Interval = [0.177, 0.607]
     tp: Interval = [0.957, 3.098]
 
@@ -151,7 +153,7 @@ class BoundsConfig(_Strict):
         return self
 
 
-class ExperimentConfig(_Strict):
+class ExperimentConfig(StrictModel):
     structure: StructureConfig
     specimen: Annotated[list[ElementConfig], Field(min_length=1)]
     ground_motion: GroundMotionConfig = PulseConfig()

@@ -26,17 +26,17 @@ class ActuatorLimits:
 
     def check_command(self, du_cmd: np.ndarray, du_last: np.ndarray, dt: float) -> str | None:
         """Reason a command must be refused, or None."""
-        if not np.all(np.isfinite(du_cmd)):
+        if not np.isfinite(du_cmd).all():
             return f"non-finite command {du_cmd.tolist()}"
-        if np.any(np.abs(du_cmd) > self.stroke):
+        if np.abs(du_cmd).max() > self.stroke:
             return f"command {du_cmd.tolist()} m outside stroke +/-{self.stroke} m"
-        rate = np.abs(du_cmd - du_last) / dt
-        if np.any(rate > self.velocity):
-            return f"command rate {rate.max():.4g} m/s above limit {self.velocity} m/s"
+        rate = np.abs(du_cmd - du_last).max() / dt
+        if rate > self.velocity:
+            return f"command rate {rate:.4g} m/s above limit {self.velocity} m/s"
         return None
 
     def check_force(self, force: np.ndarray) -> str | None:
-        if np.any(np.abs(force) > self.force):
+        if np.abs(force).max() > self.force:
             return f"force {force.tolist()} N above limit {self.force} N"
         return None
 

@@ -38,6 +38,8 @@ class EmulatedPS:
         self.limits = ActuatorLimits(actuator.stroke, actuator.velocity, actuator.force)
         self.plant = ControlPlant(actuator, dt, (n, len(actuator_ids)))
         self.reset()
+        # compile the restoring kernel now, not on the first command of a real-time test
+        self.model.advance(self.state, self.state.du)
 
     @classmethod
     def from_config(

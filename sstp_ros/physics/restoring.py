@@ -4,6 +4,8 @@ All models are rate independent, so a step is integrated along the elongation pa
 previous to the new displacement (linear in between), with RK4 sub-steps small compared with
 the yield displacement. Arrays are (n, m): n independent tests (batch) by m PS elements. The
 state carries the dissipated energy E' = r du' so that loop area is an output, not a guess.
+Each (test, element) gets its own sub-step count, so a batch gives bit-for-bit the results of
+running its tests one by one.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 
 from sstp_ros.config import BoucWenConfig, LinearConfig
 
@@ -62,10 +65,6 @@ class BoucWen:
         """Asymptotic force of the virgin spring under monotonic loading: (A/(beta+gamma))^(1/n)."""
         return (self.A / (self.beta + self.gamma)) ** (1.0 / self.n)
 
-    def degradation(self, s: np.ndarray) -> np.ndarray:
-        """f(s): 1 up to du1, linear down to alpha at du2, alpha beyond."""
-        return 1.0 - self._slope * np.minimum(np.maximum(s - self._du1, 0.0), self._width)
-
     def __post_init__(self):
         # f(s) = 1 - slope * clip(s - du1, 0, width); slope = 0 for the classical model
         degrading = np.isfinite(self.du1)
@@ -74,33 +73,62 @@ class BoucWen:
         object.__setattr__(self, "_du1", du1)
         object.__setattr__(self, "_width", np.where(degrading, width, 0.0))
         object.__setattr__(self, "_slope", np.where(degrading, (1 - self.alpha) / width, 0.0))
-        object.__setattr__(self, "_linear_n", bool(np.all(self.n == 1.0)))
+        object.__setattr__(self, "_max_h", self.max_substep * self.ultimate_force / self.A)
 
-    def _rate(self, r, du, s0, step, sign_step):
-        """d(r, E)/d(lambda) along du(lambda) = du0 + lambda * step."""
-        f = self.degradation(np.maximum(s0, np.abs(du)))
-        abs_r = np.abs(r) if self._linear_n else np.abs(r) ** self.n
-        hyst = (self.beta * (sign_step * np.sign(r)) + self.gamma) * abs_r
-        return (self.A * f - hyst) * step, r * step
+    def degradation(self, s: np.ndarray) -> np.ndarray:
+        """f(s): 1 up to du1, linear down to alpha at du2, alpha beyond."""
+        return 1.0 - self._slope * np.minimum(np.maximum(s - self._du1, 0.0), self._width)
 
     def advance(self, state: SpecimenState, du_new: np.ndarray) -> SpecimenState:
-        total = du_new - state.du
-        du_yield = self.ultimate_force / self.A
-        n_sub = max(1, int(np.ceil(np.max(np.abs(total) / (self.max_substep * du_yield)))))
-        h = total / n_sub
-        sh = np.sign(h)
-        r, e, du, s0 = state.r, state.energy, state.du, state.s
-        for _ in range(n_sub):
-            mid = du + 0.5 * h
-            k1r, k1e = self._rate(r, du, s0, h, sh)
-            k2r, k2e = self._rate(r + 0.5 * k1r, mid, s0, h, sh)
-            k3r, k3e = self._rate(r + 0.5 * k2r, mid, s0, h, sh)
-            k4r, k4e = self._rate(r + k3r, du + h, s0, h, sh)
-            r = r + (k1r + 2 * k2r + 2 * k3r + k4r) / 6
-            e = e + (k1e + 2 * k2e + 2 * k3e + k4e) / 6
-            du = du + h
-            s0 = np.maximum(s0, np.abs(du))
-        return SpecimenState(du_new, r, np.maximum(s0, np.abs(du_new)), e)
+        du_new = np.ascontiguousarray(du_new, dtype=float)
+        r, s, e = _bouc_wen_advance(
+            state.du, du_new, state.r, state.s, state.energy,
+            self.A, self.beta, self.gamma, self.n, self._du1, self._width, self._slope,
+            self._max_h,
+        )
+        return SpecimenState(du_new, r, s, e)
+
+
+@njit(cache=True)
+def _bouc_wen_rate(r, du, s0, h, sign_h, prm):
+    """d(r, E)/d(lambda) along du(lambda) = du0 + lambda * h, with s = max(s0, |du|)."""
+    A, beta, gamma, nexp, du1, width, slope = prm
+    s = max(s0, abs(du))
+    f = 1.0 - slope * min(max(s - du1, 0.0), width)
+    abs_r = abs(r) if nexp == 1.0 else abs(r) ** nexp
+    hyst = (beta * sign_h * np.sign(r) + gamma) * abs_r
+    return (A * f - hyst) * h, r * h
+
+
+@njit(cache=True)
+def _bouc_wen_advance(du0, du1n, r0, s0, e0, A, beta, gamma, nexp, du1, width, slope, max_h):
+    """RK4 along the linear elongation path of each (test, element), own sub-step count each.
+
+    Compiled because the PS emulator calls it once per HS step on the real-time path, and the
+    Monte Carlo maps call it for 10^4 tests at once; one kernel serves both.
+    """
+    n, m = du0.shape
+    r_out, s_out, e_out = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            prm = (A[j], beta[j], gamma[j], nexp[j], du1[j], width[j], slope[j])
+            total = du1n[i, j] - du0[i, j]
+            n_sub = max(1, int(np.ceil(abs(total) / max_h[j])))
+            h = total / n_sub
+            sh = np.sign(h)
+            r, e, du, s = r0[i, j], e0[i, j], du0[i, j], s0[i, j]
+            for _ in range(n_sub):
+                k1r, k1e = _bouc_wen_rate(r, du, s, h, sh, prm)
+                k2r, k2e = _bouc_wen_rate(r + 0.5 * k1r, du + 0.5 * h, s, h, sh, prm)
+                k3r, k3e = _bouc_wen_rate(r + 0.5 * k2r, du + 0.5 * h, s, h, sh, prm)
+                k4r, k4e = _bouc_wen_rate(r + k3r, du + h, s, h, sh, prm)
+                r += (k1r + 2.0 * k2r + 2.0 * k3r + k4r) / 6.0
+                e += (k1e + 2.0 * k2e + 2.0 * k3e + k4e) / 6.0
+                du += h
+                s = max(s, abs(du))
+            r_out[i, j], e_out[i, j] = r, e
+            s_out[i, j] = max(s, abs(du1n[i, j]))
+    return r_out, s_out, e_out
 
 
 def build_restoring(cfgs: Sequence[BoucWenConfig | LinearConfig]) -> BoucWen | LinearElastic:
