@@ -27,22 +27,85 @@ def cmd_modal(args) -> int:
     return 0
 
 
+def _with_simulation(cfg, **update):
+    """The config with some simulation settings overridden (None = keep)."""
+    update = {k: v for k, v in update.items() if v is not None}
+    if not update:
+        return cfg
+    sim = cfg.simulation.model_validate({**cfg.simulation.model_dump(), **update})
+    return cfg.model_copy(update={"simulation": sim})
+
+
+def _test_settings(cfg, vp, tp, model: str) -> dict:
+    """What a test result records about its inputs (offline and over DDS alike)."""
+    return dict(
+        vp=vp, tp=tp, model=model, dt=cfg.simulation.dt, duration=cfg.simulation.duration,
+        integrator=cfg.simulation.integrator, ground_motion=cfg.ground_motion.model_dump(),
+    )
+
+
 def cmd_simulate(args) -> int:
     from sstp_ros.physics.simulate import simulate
 
-    cfg = load_experiment(args.config)
-    if args.dt is not None:
-        sim = cfg.simulation.model_copy(update={"dt": args.dt})
-        cfg = cfg.model_copy(update={"simulation": sim})
+    cfg = _with_simulation(load_experiment(args.config), dt=args.dt)
     res = simulate(cfg, args.vp, args.tp, model=args.model, ideal=not args.lab, seed=args.seed)
     out = {k: float(v[0]) for k, v in res.responses.items()}
-    out.update(
-        vp=args.vp, tp=args.tp, model=args.model, dt=cfg.simulation.dt,
-        duration=cfg.simulation.duration, steps=res.steps,
-        integrator=cfg.simulation.integrator, ground_motion=cfg.ground_motion.model_dump(),
-    )
+    out.update(_test_settings(cfg, args.vp, args.tp, args.model), steps=res.steps)
     _print(out, args.json)
     return 0
+
+
+def cmd_node(args) -> int:
+    if args.which == "ns":
+        from sstp_ros.nodes.ns_node import main
+    else:
+        from sstp_ros.nodes.ps_node import main
+    return main(args.ros_args)
+
+
+HS_FIGURES = ("steps", "late_steps", "late_fraction", "steps_per_s", "latency_p50_ms",
+              "latency_p99_ms", "jitter_p50_ms", "jitter_p99_ms", "wall_s")
+
+
+def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
+    """Run one test over DDS and print it; exit 1 with the reason when it did not complete.
+
+    ``bench`` prints only the loop figures; otherwise the responses as ``simulate`` does.
+    """
+    from sstp_ros.hs_test import run_hs_test
+
+    try:
+        result = run_hs_test(cfg, opts)
+    except ValueError as exc:
+        print(f"sstp: {exc}", file=sys.stderr)
+        return 2
+    out = {"ok": result["ok"], "reason": result.get("reason", "")}
+    keys = HS_FIGURES
+    if bench:
+        out.update(dt=cfg.simulation.dt, time_scale=opts.time_scale)
+    else:
+        out.update({k: result[k] for k in ("peak_du", "peak_r", "energy") if k in result})
+        out.update(_test_settings(cfg, opts.vp, opts.tp, "hs"), test_id=result.get("test_id"),
+                   time_scale=opts.time_scale, ideal=opts.ideal)
+        keys += ("step", "abort_monotonic_s", "unanswered_s", "silence_s")
+    out.update({k: result[k] for k in keys if k in result})
+    _print(out, as_json)
+    if not out["ok"]:
+        print(f"sstp: HS test failed: {out['reason']}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_hs_test(args) -> int:
+    from sstp_ros.hs_test import HSTestOptions
+
+    cfg = load_experiment(args.config)
+    opts = HSTestOptions(
+        vp=args.vp, tp=args.tp, time_scale=args.time_scale, ideal=args.ideal, ps=args.ps,
+        pid_file=Path(args.pid_file) if args.pid_file else None, seed=args.seed,
+        watchdog_timeout=args.watchdog_timeout,
+    )
+    return _hs_test(cfg, opts, args.json)
 
 
 def cmd_mc_map(args) -> int:
@@ -80,6 +143,16 @@ def cmd_bench(args) -> int:
     if args.what == "mc":
         _print(bench_mc(load_experiment(args.config), args.samples), args.json)
         return 0
+    if args.what == "loop":
+        from sstp_ros.hs_test import HSTestOptions
+
+        if args.rate <= 0:
+            raise SystemExit(f"sstp: --rate = {args.rate} must be > 0")
+        cfg = _with_simulation(load_experiment(args.config), dt=1.0 / args.rate,
+                               duration=args.duration)
+        vp, tp = (sum(b) / 2 for b in (cfg.bounds.vp, cfg.bounds.tp))
+        opts = HSTestOptions(vp=vp, tp=tp, time_scale=args.time_scale, test_id="bench-loop")
+        return _hs_test(cfg, opts, args.json, bench=True)
     raise SystemExit(f"unknown benchmark {args.what!r}")
 
 
@@ -122,9 +195,33 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("bench", help="benchmarks (print figures)")
     common(sp)
-    sp.add_argument("what", choices=("mc",))
-    sp.add_argument("--samples", type=int, default=1000)
+    sp.add_argument("what", choices=("mc", "loop"))
+    sp.add_argument("--samples", type=int, default=1000, help="mc: Monte Carlo samples")
+    sp.add_argument("--rate", type=float, default=1000.0, help="loop: step rate [Hz] (1/dt)")
+    sp.add_argument("--duration", type=float, default=5.0, help="loop: simulated time [s]")
+    sp.add_argument("--time-scale", type=float, default=1.0,
+                    help="loop: 1 real time, >1 slowed, 0 lock-step")
     sp.set_defaults(func=cmd_bench)
+
+    sp = sub.add_parser("node", help="run a node process: ns (integrator) or ps (emulator)")
+    sp.add_argument("which", choices=("ns", "ps"))
+    sp.add_argument("ros_args", nargs=argparse.REMAINDER, help="--ros-args -p name:=value ...")
+    sp.set_defaults(func=cmd_node)
+
+    sp = sub.add_parser("hs-test", help="one HS test over DDS (NS and PS node processes)")
+    common(sp)
+    sp.add_argument("--vp", type=float, default=None, help="pulse peak velocity [m/s]")
+    sp.add_argument("--tp", type=float, default=None, help="pulse period [s]")
+    sp.add_argument("--time-scale", type=float, default=0.0,
+                    help="1 real time, >1 slowed, 0 lock-step (default)")
+    sp.add_argument("--ideal", action="store_true", help="ideal actuator, no sensor noise")
+    sp.add_argument("--ps", choices=("emulator", "external"), default="emulator",
+                    help="start the PS emulator, or use a PS node that already runs")
+    sp.add_argument("--pid-file", default=None, help='write {"ns": PID, "ps": PID} here')
+    sp.add_argument("--seed", type=int, default=0, help="sensor-noise seed of the emulator")
+    sp.add_argument("--watchdog-timeout", type=float, default=0.1,
+                    help="abort when a measurement is this late [s]")
+    sp.set_defaults(func=cmd_hs_test)
     return p
 
 

@@ -35,6 +35,8 @@ class NodeSpec:
     argv: Sequence[str]
     env: Mapping[str, str] | None = None
     ready_timeout: float = 30.0
+    #: Node name in the readiness line when it differs from ``name`` (the PID-file key).
+    ready_name: str | None = None
 
 
 @dataclass
@@ -81,7 +83,7 @@ def start_node(spec: NodeSpec, log_dir: Path) -> NodeProcess:
         start_new_session=True,
     )
     proc = NodeProcess(spec.name, popen, log_path, log_file)
-    token = ready_line(spec.name)
+    token = ready_line(spec.ready_name or spec.name)
     deadline = time.monotonic() + spec.ready_timeout
     while True:
         if token in proc.log():

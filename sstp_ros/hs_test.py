@@ -1,0 +1,230 @@
+"""Launcher of one HS test over DDS (``sstp hs-test``, ``sstp bench loop``).
+
+What a launch file would do: validate everything first (nothing starts on bad input), start
+the NS node and the PS emulator as separate processes (``sstp_ros.processes``) on their own
+ROS_DOMAIN_ID, drive the PS lifecycle (configure, reset, activate), start the NS, wait for its
+result file, deactivate the PS, and always stop what it started. The NS's result (responses,
+steps, timing figures, abort reason) comes back through its ``result_file``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from sstp_ros import ros_env
+from sstp_ros.config import ExperimentConfig
+from sstp_ros.processes import NodeProcess, NodeSpec, running_nodes
+
+CALL_TIMEOUT = 15.0  # s, any single service call (discovery on a loaded 2-core machine)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class HSTestError(RuntimeError):
+    """The test could not run or did not complete; the message is the reason."""
+
+
+@dataclass(frozen=True)
+class HSTestOptions:
+    vp: float | None
+    tp: float | None
+    time_scale: float = 0.0
+    ideal: bool = False
+    ps: str = "emulator"  # or "external": a PS node (real or emulated) already runs
+    pid_file: Path | None = None
+    seed: int = 0
+    watchdog_timeout: float = 0.1
+    test_id: str = ""
+
+
+def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
+    """Refuse bad input before anything is started (messages name the key)."""
+    from sstp_ros.nodes.ns_node import check_test_inputs
+
+    check_test_inputs(cfg, opts.vp, opts.tp)
+    if opts.time_scale < 0:
+        raise ValueError(f"--time-scale = {opts.time_scale} must be >= 0")
+    if opts.watchdog_timeout <= 0:
+        raise ValueError(f"watchdog_timeout = {opts.watchdog_timeout} must be > 0")
+    if opts.ps not in ("emulator", "external"):
+        raise ValueError(f"--ps must be 'emulator' or 'external', got {opts.ps!r}")
+
+
+def _ros_args(params: dict[str, object]) -> list[str]:
+    """``--ros-args -p k:=v`` with types the nodes declared (floats stay floats)."""
+    out = ["--ros-args"]
+    for key, value in params.items():
+        if isinstance(value, bool):
+            text = "true" if value else "false"
+        elif isinstance(value, float):
+            text = repr(value)
+        else:
+            text = str(value)
+        out += ["-p", f"{key}:={text}"]
+    return out
+
+
+def _node_env() -> dict[str, str]:
+    """Own domain (localhost only) unless ROS_DOMAIN_ID is set; this checkout importable."""
+    if "ROS_DOMAIN_ID" in os.environ:
+        env = dict(os.environ)
+        env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    else:
+        env = ros_env.apply_isolated_env(ros_env.domain_id_for())
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)
+    return env
+
+
+class _LabClient:
+    """The launcher's own rclpy node: PS lifecycle, NS start, bounded waits."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from lifecycle_msgs.srv import ChangeState, GetState
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from std_srvs.srv import Trigger
+
+        from sstp_ros import contract as c
+        from sstp_ros.nodes.ns_node import NS_NODE_NAME
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
+        self.node = rclpy.create_node("hs_test_launcher", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.change_state = self.node.create_client(ChangeState, c.PS_CHANGE_STATE_SERVICE)
+        self.get_state = self.node.create_client(GetState, c.PS_GET_STATE_SERVICE)
+        self.reset = self.node.create_client(Trigger, c.PS_RESET_SPECIMEN_SERVICE)
+        self.start = self.node.create_client(Trigger, f"/{NS_NODE_NAME}/start")
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def call(self, client, request, timeout: float = CALL_TIMEOUT):
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise HSTestError(f"service {client.srv_name} not available after {timeout} s")
+        future = client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout)
+        if not future.done():
+            raise HSTestError(f"service {client.srv_name} did not answer in {timeout} s")
+        return future.result()
+
+    def ps_state(self) -> str:
+        from lifecycle_msgs.srv import GetState
+
+        return self.call(self.get_state, GetState.Request()).current_state.label
+
+    def transition(self, transition_id: int, timeout: float = CALL_TIMEOUT) -> bool:
+        from lifecycle_msgs.srv import ChangeState
+
+        request = ChangeState.Request()
+        request.transition.id = transition_id
+        return self.call(self.change_state, request, timeout).success
+
+    def prepare_ps(self) -> None:
+        """Bring the PS to a fresh activation: (configure |deactivate), reset, activate."""
+        from lifecycle_msgs.msg import Transition
+        from std_srvs.srv import Trigger
+
+        state = self.ps_state()
+        if state == "unconfigured" and not self.transition(Transition.TRANSITION_CONFIGURE):
+            raise HSTestError("PS configure failed (see the PS's /diagnostics and log)")
+        if state == "active":
+            self.transition(Transition.TRANSITION_DEACTIVATE)
+        reply = self.call(self.reset, Trigger.Request())
+        if not reply.success:
+            raise HSTestError(f"PS reset_specimen refused: {reply.message}")
+        if not self.transition(Transition.TRANSITION_ACTIVATE):
+            raise HSTestError("PS activate failed")
+
+    def deactivate_ps(self) -> None:
+        """Best effort (the PS may be gone or already tripped to inactive)."""
+        from lifecycle_msgs.msg import Transition
+
+        with contextlib.suppress(HSTestError):
+            self.transition(Transition.TRANSITION_DEACTIVATE, timeout=2.0)
+
+    def start_ns(self) -> None:
+        from std_srvs.srv import Trigger
+
+        reply = self.call(self.start, Trigger.Request())
+        if not reply.success:
+            raise HSTestError(f"NS start refused: {reply.message}")
+
+    def wait_result(self, path: Path, procs: dict[str, NodeProcess], limit: float) -> dict:
+        """Spin until the NS writes its result; fail early if a node process died.
+
+        A dead PS gets the NS a grace period: the NS's own watchdog reason (and its detection
+        time) is the better report, the exit code is added to it.
+        """
+        deadline = time.monotonic() + limit
+        ps_exit = ""
+        while not path.exists():
+            ns = procs["ns"]
+            if not ns.alive():
+                raise HSTestError(f"NS process exited ({ns.popen.returncode}) mid-test:\n"
+                                  f"{ns.log()[-2000:]}")
+            ps = procs.get("ps")
+            if ps is not None and not ps.alive() and not ps_exit:
+                ps_exit = f"ps process exited ({ps.popen.returncode})"
+                deadline = min(deadline, time.monotonic() + 2.0)
+            if time.monotonic() > deadline:
+                raise HSTestError(ps_exit or f"no result from the NS after {limit:.0f} s")
+            self.executor.spin_once(timeout_sec=0.05)
+        result = json.loads(path.read_text())
+        if ps_exit and not result["ok"]:
+            result["reason"] = f"{result['reason']} ({ps_exit})"
+        return result
+
+
+def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
+    """Run one test over DDS; the NS's summary with ``ok`` and ``reason``.
+
+    Validates first (ValueError, nothing started). Failures during the run come back as
+    ``ok = False`` with the reason and whatever figures the NS reported.
+    """
+    check_options(cfg, opts)
+    env = _node_env()
+    n_steps = round(cfg.simulation.duration / cfg.simulation.dt)
+    limit = 60.0 + 0.01 * n_steps + cfg.simulation.duration * opts.time_scale
+    with tempfile.TemporaryDirectory(prefix="sstp-hs-") as tmp:
+        tmp = Path(tmp)
+        experiment = tmp / "experiment.yaml"  # the exact config both nodes use, overrides in
+        experiment.write_text(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
+        result_file = tmp / "result.json"
+        python = [sys.executable, "-m", "sstp_ros.cli", "node"]
+        ns_params = {
+            "config": str(experiment), "vp": float(opts.vp or 0.0), "tp": float(opts.tp or 0.0),
+            "test_id": opts.test_id or f"hs-{os.getpid()}", "time_scale": float(opts.time_scale),
+            "watchdog_timeout": float(opts.watchdog_timeout), "result_file": str(result_file),
+        }
+        specs = [NodeSpec("ns", [*python, "ns", *_ros_args(ns_params)], env,
+                          ready_name="ns_integrator")]
+        if opts.ps == "emulator":
+            ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed}
+            specs.append(NodeSpec("ps", [*python, "ps", *_ros_args(ps_params)], env))
+        with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
+            client = _LabClient()
+            try:
+                client.prepare_ps()
+                client.start_ns()
+                result = client.wait_result(result_file, procs, limit)
+            except HSTestError as exc:
+                result = {"ok": False, "reason": str(exc)}
+            finally:
+                client.deactivate_ps()
+                client.close()
+    return result

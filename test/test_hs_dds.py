@@ -1,0 +1,182 @@
+"""HS over DDS end to end: ``sstp hs-test`` with the NS and PS nodes as separate processes.
+
+Each test runs the real CLI in a subprocess (own ROS_DOMAIN_ID, localhost discovery, from
+``ros_env_vars``), reads the PIDs from its ``--pid-file`` while it runs and checks they are gone
+afterwards. The only timing check is the issue's functional one (PS loss detected within
+0.2 s), taken from the NS's own report of when it aborted.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sstp_ros import contract as c
+from sstp_ros.config import DEFAULT_EXPERIMENT, load_experiment
+from sstp_ros.nodes.ns_node import STATUS_NAME
+from sstp_ros.physics.responses import RESPONSE_NAMES
+from sstp_ros.physics.simulate import simulate
+
+VP, TP = 0.44, 2.20
+RUN_LIMIT = 80.0  # s, upper bound for one hs-test subprocess
+#: Tests that are not about the watchdog give it room: a shared, loaded 2-core machine can
+#: stall a node process for more than the default 0.1 s.
+RELAXED = ("--watchdog-timeout", "2.0")
+
+
+def experiment(tmp_path: Path, **sections: dict) -> Path:
+    """A copy of the paper's config with some keys of some sections replaced."""
+    data = yaml.safe_load(DEFAULT_EXPERIMENT.read_text())
+    for section, update in sections.items():
+        data[section] = {**data[section], **update}
+    path = tmp_path / "experiment.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def hs_test(
+    env: dict[str, str], tmp_path: Path, *args: str,
+    while_running: Callable[[dict[str, int]], None] | None = None,
+) -> tuple[int, dict, str]:
+    """Run ``sstp hs-test --json``; return (exit code, JSON, stderr); check no node survives."""
+    pid_file = tmp_path / "pids.json"
+    argv = [sys.executable, "-m", "sstp_ros.cli", "hs-test", "--json", "--pid-file",
+            str(pid_file), *args]
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    pids: dict[str, int] = {}
+    try:
+        deadline = time.monotonic() + RUN_LIMIT
+        while proc.poll() is None and len(pids) < 2 and time.monotonic() < deadline:
+            if pid_file.exists():
+                pids = json.loads(pid_file.read_text())
+            time.sleep(0.02)
+        if while_running is not None:
+            while_running(pids)
+        out, err = proc.communicate(timeout=max(1.0, deadline - time.monotonic()))
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert set(pids) == {"ns", "ps"}, err
+    assert not [p for p in pids.values() if _alive(p)], f"node processes left: {pids}"
+    assert not pid_file.exists()
+    return proc.returncode, json.loads(out.splitlines()[-1]), err
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("duration", [5.0, 20.0])
+def test_lockstep_ideal_equals_offline_hs(ros_env_vars, tmp_path, duration):
+    config = experiment(tmp_path, simulation={"duration": duration})
+    rc, out, err = hs_test(ros_env_vars, tmp_path, "--config", str(config), "--vp", str(VP),
+                           "--tp", str(TP), "--ideal", *RELAXED)
+    assert rc == 0, err
+    assert out["ok"] and out["steps"] == round(duration / 0.001)
+    offline = simulate(load_experiment(config), VP, TP, "hs").responses
+    for key in RESPONSE_NAMES:
+        assert abs(out[key] - offline[key][0]) <= 1e-9 * abs(offline[key][0]), key
+    print(f"lock-step {duration} s: {out['steps_per_s']:.0f} steps/s, latency p50/p99 "
+          f"{out['latency_p50_ms']:.3f}/{out['latency_p99_ms']:.3f} ms")
+
+
+@pytest.mark.ros
+def test_out_of_stroke_command_from_ns_fails_naming_the_limit(ros_env_vars, tmp_path):
+    # not --ideal: the ideal actuator has no configured limits
+    config = experiment(tmp_path, simulation={"duration": 3.0}, actuator={"stroke": 0.002})
+    rc, out, err = hs_test(ros_env_vars, tmp_path, "--config", str(config), "--vp", str(VP),
+                           "--tp", str(TP), *RELAXED)
+    assert rc == 1
+    assert not out["ok"]
+    assert "PS tripped" in out["reason"] and "stroke" in out["reason"], out["reason"]
+    assert "stroke" in err
+    assert 0 < out["step"] < out["steps"]
+
+
+@pytest.mark.ros
+def test_killing_ps_mid_test_aborts_within_watchdog(ros_env_vars, tmp_path, rclpy_context):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    node = rclpy.create_node("hs_test_observer", context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    steps: list[int] = []
+
+    def on_diagnostics(msg: c.DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name == STATUS_NAME:
+                values = c.diagnostic_values(status)
+                if values["state"] == "running":
+                    steps.append(int(values["step"]))
+
+    node.create_subscription(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, on_diagnostics,
+                             c.DIAGNOSTICS_QOS)
+    killed_at: list[float] = []
+
+    def kill_ps_once_running(pids: dict[str, int]) -> None:
+        deadline = time.monotonic() + 30.0
+        while not (steps and steps[-1] > 200) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert steps, "the NS never reported a running test"
+        killed_at.append(time.monotonic())
+        os.kill(pids["ps"], signal.SIGKILL)
+
+    try:
+        rc, out, err = hs_test(ros_env_vars, tmp_path, "--vp", str(VP), "--tp", str(TP),
+                               "--watchdog-timeout", "0.1", while_running=kill_ps_once_running)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+    assert rc == 1
+    assert not out["ok"] and "PS lost" in out["reason"], out["reason"]
+    assert "ps process exited" in out["reason"] and "PS lost" in err
+    assert 0 < out["step"] < out["steps"]
+    # CLOCK_MONOTONIC is system-wide, so the NS's abort time compares with the kill time
+    assert out["abort_monotonic_s"] - killed_at[0] < 0.2
+    assert out["unanswered_s"] < 0.2
+
+
+@pytest.mark.ros
+def test_real_time_short_test_completes(ros_env_vars, tmp_path):
+    config = experiment(tmp_path, simulation={"duration": 2.0, "dt": 0.005})
+    rc, out, err = hs_test(ros_env_vars, tmp_path, "--config", str(config), "--vp", str(VP),
+                           "--tp", str(TP), "--time-scale", "1", *RELAXED)
+    assert rc == 0, err
+    assert out["ok"] and out["step"] == out["steps"] == 400
+    print(f"real time dt = 5 ms: late fraction {out['late_fraction']:.4f}, jitter p99 "
+          f"{out['jitter_p99_ms']:.3f} ms, latency p99 {out['latency_p99_ms']:.3f} ms")
+
+
+def test_bad_input_names_the_key_and_starts_nothing(tmp_path):
+    pid_file = tmp_path / "pids.json"
+    cases = {
+        "vp": ["--vp", "0.9", "--tp", str(TP)],
+        "dt": ["--vp", str(VP), "--tp", str(TP), "--config",
+               str(experiment(tmp_path, simulation={"dt": -0.001}))],
+        "time-scale": ["--vp", str(VP), "--tp", str(TP), "--time-scale", "-1"],
+    }
+    for key, args in cases.items():
+        run = subprocess.run(
+            [sys.executable, "-m", "sstp_ros.cli", "hs-test", "--pid-file", str(pid_file), *args],
+            capture_output=True, text=True, timeout=60,
+        )
+        assert run.returncode == 2, (key, run.stderr)
+        assert key in run.stderr, (key, run.stderr)
+        assert not pid_file.exists()
