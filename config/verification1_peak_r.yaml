@@ -1,0 +1,18 @@
+# Verification #1 of the paper: one discrepancy (peak_r) drives the search alone (j_max = 1).
+experiment: structure_2dof.yaml     # structure, specimen, actuator, noise, bounds
+protocol:
+  n_init: 4                         # Sobol' initial design
+  seed: 0
+  stopping: robust                  # or: paper (max EI/mu* < tol, as published)
+  tol: 0.01
+  max_tests: 40                     # hard budget, initial design included
+  min_tests: 10                     # robust rule: never stop before this many tests
+  patience: 3                       # robust rule: criterion held this many iterations
+  objectives: [peak_r]
+  discrepancy: absolute             # or: relative
+  n_candidates: 4096
+  sampler: sobol
+hs:
+  ideal: false                      # emulated lab: actuator lag and sensor noise on
+report:
+  mc_grid: 40                       # Monte Carlo grid per axis for Figures 5-8

@@ -1,0 +1,236 @@
+"""An SSTP campaign: which HS test next (protocol), run it, compare with the CS, keep the record.
+
+The campaign does not care how an HS test is run: offline through the emulated PS in-process,
+or over DDS by the supervisor node. Either way the state lives in campaign.json, rewritten
+atomically after every test, so a stopped campaign resumes without repeating a finished test
+and makes the same decisions as an uninterrupted one (noise is seeded from seed and test id).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import Field, ValidationError
+
+from sstp_ros.config import (
+    ConfigError,
+    ExperimentConfig,
+    StrictModel,
+    format_validation_error,
+    load_experiment,
+    read_yaml,
+)
+from sstp_ros.physics.responses import RESPONSE_NAMES
+from sstp_ros.physics.simulate import simulate
+from sstp_ros.protocol import SSTP
+
+Response = Literal["peak_du", "peak_r", "energy"]
+# (test id, vp, tp, noise seed) -> the three HS responses, plus extra keys kept with the test
+HSRunner = Callable[[int, float, float, int], dict]
+
+
+class ProtocolConfig(StrictModel):
+    n_init: Annotated[int, Field(ge=2)] = 4
+    seed: int = 0
+    stopping: Literal["robust", "paper"] = "robust"
+    tol: Annotated[float, Field(gt=0)] = 0.01
+    max_tests: Annotated[int, Field(ge=2)] = 40
+    min_tests: Annotated[int, Field(ge=1)] = 10
+    patience: Annotated[int, Field(ge=1)] = 3
+    objectives: Annotated[list[Response], Field(min_length=1)] = list(RESPONSE_NAMES)
+    discrepancy: Literal["absolute", "relative"] = "absolute"
+    n_candidates: Annotated[int, Field(ge=16)] = 4096
+    sampler: Literal["sobol", "lhs", "random"] = "sobol"
+
+
+class HSConfig(StrictModel):
+    ideal: bool = False  # False: emulated lab, actuator plant and sensor noise on
+
+
+class ReportConfig(StrictModel):
+    mc_grid: Annotated[int, Field(ge=5)] = 40
+    figures: bool = True
+
+
+class CampaignConfig(StrictModel):
+    experiment: str = "structure_2dof.yaml"  # relative to the campaign file
+    protocol: ProtocolConfig = ProtocolConfig()
+    hs: HSConfig = HSConfig()
+    report: ReportConfig = ReportConfig()
+
+
+def load_campaign(path: str | Path) -> tuple[CampaignConfig, ExperimentConfig]:
+    path = Path(path)
+    try:
+        ccfg = CampaignConfig.model_validate(read_yaml(path))
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(path, exc)) from None
+    exp = Path(ccfg.experiment)
+    return ccfg, load_experiment(exp if exp.is_absolute() else path.parent / exp)
+
+
+def noise_seed(campaign_seed: int, test_id: int) -> int:
+    """Sensor-noise seed of one test: a pure function of the campaign seed and the test id."""
+    return int(np.random.SeedSequence([campaign_seed, test_id]).generate_state(1)[0])
+
+
+def offline_hs_runner(ecfg: ExperimentConfig, ideal: bool) -> HSRunner:
+    def run(test_id: int, vp: float, tp: float, seed: int) -> dict[str, float]:
+        res = simulate(ecfg, vp, tp, "hs", ideal=ideal, seed=seed).responses
+        return {k: float(v[0]) for k, v in res.items()}
+
+    return run
+
+
+def cs_responses(ecfg: ExperimentConfig, vp: float, tp: float) -> dict[str, float]:
+    res = simulate(ecfg, vp, tp, "cs").responses
+    return {k: float(v[0]) for k, v in res.items()}
+
+
+def discrepancies(hs: dict, cs: dict, kind: str) -> np.ndarray:
+    d = np.array([abs(hs[k] - cs[k]) for k in RESPONSE_NAMES])
+    if kind == "relative":
+        d = d / np.array([abs(cs[k]) for k in RESPONSE_NAMES])
+    return d
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        json.dump(data, fh, indent=1)
+        fh.flush()
+        os.fsync(fh.fileno())
+    tmp.replace(path)
+
+
+class Campaign:
+    """Drives the SSTP over a given HS runner, persisting after every test."""
+
+    def __init__(
+        self,
+        ccfg: CampaignConfig,
+        ecfg: ExperimentConfig,
+        out_dir: Path,
+        hs_runner: HSRunner,
+        resume: bool = False,
+    ):
+        self.ccfg, self.ecfg = ccfg, ecfg
+        self.out_dir = Path(out_dir)
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.path = self.out_dir / "campaign.json"
+        self.hs_runner = hs_runner
+        p = ccfg.protocol
+        self.bounds = np.array([self.ecfg.bounds.vp, self.ecfg.bounds.tp])
+        self.sstp = SSTP(
+            self.bounds, n_init=p.n_init, seed=p.seed, stopping=p.stopping, tol=p.tol,
+            max_tests=p.max_tests, min_tests=p.min_tests, patience=p.patience,
+            objectives=[RESPONSE_NAMES.index(o) for o in p.objectives],
+            n_candidates=p.n_candidates, sampler=p.sampler,
+        )
+        self.tests: list[dict] = []
+        self.wall_s = 0.0
+        if resume and self.path.exists():
+            self._restore(json.loads(self.path.read_text()))
+        elif self.path.exists():
+            raise FileExistsError(f"{self.path} exists: use --resume or another --out")
+
+    def _restore(self, data: dict) -> None:
+        if data["config"] != self.ccfg.model_dump(mode="json"):
+            raise ConfigError(f"{self.path}: campaign config differs from the one given")
+        self.tests = data["tests"]
+        self.wall_s = data.get("wall_s", 0.0)
+        for t in self.tests:
+            self.sstp.tell([t["vp"], t["tp"]], t["delta"])
+        self.sstp.history = [dict(h) for h in data["history"]]
+
+    def run(self, progress: Callable[[str], None] | None = None) -> dict:
+        start = time.perf_counter() - self.wall_s
+        while (x := self.sstp.ask()) is not None:
+            test_id = len(self.tests)
+            vp, tp = float(x[0]), float(x[1])
+            seed = noise_seed(self.ccfg.protocol.seed, test_id)
+            result = self.hs_runner(test_id, vp, tp, seed)
+            hs = {k: float(result[k]) for k in RESPONSE_NAMES}
+            extra = {k: v for k, v in result.items() if k not in RESPONSE_NAMES}
+            cs = cs_responses(self.ecfg, vp, tp)
+            delta = discrepancies(hs, cs, self.ccfg.protocol.discrepancy)
+            self.sstp.tell(x, delta)
+            self.tests.append({
+                "id": test_id, "vp": vp, "tp": tp, "seed": seed, "hs": hs, "cs": cs,
+                "delta": delta.tolist(), **extra,
+            })
+            self.wall_s = time.perf_counter() - start
+            self.save()
+            if progress:
+                progress(self.progress_line())
+        self.wall_s = time.perf_counter() - start
+        self.save()
+        return self.summary()
+
+    def progress_line(self) -> str:
+        t = self.tests[-1]
+        last = self.sstp.history[-1] if self.sstp.history else {}
+        ei = f"{max(last['max_norm_ei']):.3g}" if last else "- (initial design)"
+        best = {k: v["value"] for k, v in self.maxima().items()}
+        return (
+            f"test {t['id']:3d}  Vp={t['vp']:.3f} Tp={t['tp']:.3f}  "
+            f"HS du={t['hs']['peak_du']:.4f} r={t['hs']['peak_r']:.0f} E={t['hs']['energy']:.0f}  "
+            f"max delta du={best['peak_du']:.4f} r={best['peak_r']:.0f} E={best['energy']:.0f}  "
+            f"EI/mu*={ei}"
+        )
+
+    def maxima(self) -> dict[str, dict]:
+        """Largest observed discrepancy of every response and where it was observed."""
+        out = {}
+        for j, name in enumerate(RESPONSE_NAMES):
+            best = max(self.tests, key=lambda t: t["delta"][j])
+            out[name] = {"value": best["delta"][j], "vp": best["vp"], "tp": best["tp"],
+                         "test_id": best["id"]}
+        return out
+
+    def summary(self) -> dict:
+        return {
+            "n_tests": len(self.tests),
+            "maxima": self.maxima(),
+            "stop_reason": self.sstp.stop_reason,
+            "wall_s": self.wall_s,
+            "campaign": str(self.path),
+        }
+
+    def save(self) -> None:
+        write_json_atomic(self.path, {
+            "config": self.ccfg.model_dump(mode="json"),
+            "experiment": self.ecfg.model_dump(mode="json"),
+            "responses": list(RESPONSE_NAMES),
+            "design": {
+                "n_init": self.ccfg.protocol.n_init,
+                "initial": self.sstp.initial_design().tolist(),
+                "X": self.sstp.X.tolist(),
+            },
+            "tests": self.tests,
+            "history": self.sstp.history,
+            "stop_reason": self.sstp.stop_reason,
+            "maxima": self.maxima() if self.tests else {},
+            "wall_s": self.wall_s,
+        })
+
+
+def run_offline(config: str | Path, out_dir: str | Path, *, resume: bool = False,
+                seed: int | None = None, mc_cache: str | Path = "runs/cache",
+                progress: Callable[[str], None] | None = None) -> dict:
+    """The campaign with the emulated HS and the CS in-process, then its report."""
+    from sstp_ros.report.campaign_figures import write_campaign_report
+    from sstp_ros.report.mc_map import cached_mc_map
+
+    ccfg, ecfg = load_campaign(config)
+    if seed is not None:
+        ccfg = ccfg.model_copy(update={"protocol": ccfg.protocol.model_copy(update={"seed": seed})})
+    campaign = Campaign(ccfg, ecfg, Path(out_dir), offline_hs_runner(ecfg, ccfg.hs.ideal), resume)
+    campaign.run(progress)
+    return write_campaign_report(campaign, cached_mc_map(ecfg, ccfg.report.mc_grid, mc_cache))

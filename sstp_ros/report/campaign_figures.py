@@ -1,0 +1,104 @@
+"""Figures of a finished campaign: 5 (convergence of mu*_j), 6-8 (MC map vs surrogate), 9."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from sstp_ros.physics.responses import RESPONSE_NAMES  # noqa: E402
+from sstp_ros.report.figures import LABELS, SCALE, _save, hysteresis_figure  # noqa: E402
+from sstp_ros.report.mc_map import MCMap  # noqa: E402
+
+
+def figure5_convergence(history: list[dict], mc: MCMap, path: Path) -> Path:
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    for ax, (j, name) in zip(axes, enumerate(RESPONSE_NAMES), strict=True):
+        pts = [(h["n_tests"], h["mu_star"][h["objectives"].index(j)])
+               for h in history if j in h["objectives"]]
+        if pts:
+            n, mu = np.array(pts).T
+            ax.plot(n, mu * SCALE[name], "o-", label=r"$\mu^*_j$ (Kriging)")
+        ax.axhline(mc.maximum(name)["value"] * SCALE[name], color="k", ls="--", label="MC max")
+        ax.set(xlabel="number of HS tests", ylabel=LABELS[name], title=f"convergence: {name}")
+        ax.legend()
+    return _save(fig, path)
+
+
+def surrogate_map_figure(name: str, model, mc: MCMap, X: np.ndarray, path: Path) -> Path:
+    """MC discrepancy map beside the final Kriging mean on the same grid, with design points."""
+    VP, TP = np.meshgrid(mc.vp, mc.tp)
+    mu = model.predict(np.column_stack([VP.ravel(), TP.ravel()])).reshape(VP.shape)
+    exact = mc.discrepancy(name)
+    levels = np.linspace(min(exact.min(), mu.min()), max(exact.max(), mu.max()), 21) * SCALE[name]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
+    for ax, data, title in ((axes[0], exact, "Monte Carlo"), (axes[1], mu, "Kriging (final)")):
+        cs = ax.contourf(mc.vp, mc.tp, data * SCALE[name], levels=levels, cmap="viridis")
+        ax.plot(X[:, 0], X[:, 1], "w.", ms=8, mec="k", label="HS tests")
+        ax.set(xlabel="Vp [m/s]", ylabel="Tp [s]", title=f"{title}: {LABELS[name]}")
+    best = mc.maximum(name)
+    axes[0].plot(best["vp"], best["tp"], "r*", ms=14, label="MC max")
+    axes[0].legend(loc="lower right")
+    fig.colorbar(cs, ax=axes, label=LABELS[name])
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def campaign_figures(ecfg, models: dict, X: np.ndarray, history: list[dict], maxima: dict,
+                     mc: MCMap, out: Path) -> list[Path]:
+    paths = [figure5_convergence(history, mc, out / "figure5_convergence.png")]
+    for number, (j, name) in zip((6, 7, 8), enumerate(RESPONSE_NAMES), strict=True):
+        if j in models:
+            paths.append(surrogate_map_figure(name, models[j], mc, X,
+                                              out / f"figure{number}_{name}_map.png"))
+    best = maxima["peak_du"]
+    paths.append(hysteresis_figure(ecfg, round(best["vp"], 3), round(best["tp"], 3),
+                                   out / "figure9_hysteresis_at_maximum.png"))
+    return paths
+
+
+def write_campaign_report(campaign, mc: MCMap) -> dict:
+    """Figures and summary.md of a campaign; returns the summary with MC comparison."""
+    out = campaign.out_dir
+    summary = campaign.summary()
+    res = campaign.sstp.result()
+    paths = []
+    if campaign.ccfg.report.figures:
+        paths = campaign_figures(campaign.ecfg, res.models, res.X, res.history,
+                                 summary["maxima"], mc, out)
+    compare = {}
+    for name, found in summary["maxima"].items():
+        exact = mc.maximum(name)
+        compare[name] = {**exact, "found_over_mc": found["value"] / exact["value"]}
+    summary["mc_maxima"] = compare
+    lines = [
+        "# SSTP campaign", "",
+        f"{summary['n_tests']} HS tests, stop: {summary['stop_reason']}, "
+        f"wall {summary['wall_s']:.1f} s. Data: [campaign.json](campaign.json).", "",
+        "| discrepancy | found max | at (Vp, Tp) | MC max | at (Vp, Tp) | found / MC |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, found in summary["maxima"].items():
+        c = compare[name]
+        lines.append(
+            f"| {name} | {found['value']:.5g} | ({found['vp']:.3f}, {found['tp']:.3f}) | "
+            f"{c['value']:.5g} | ({c['vp']:.3f}, {c['tp']:.3f}) | {c['found_over_mc']:.4f} |"
+        )
+    lines += ["", "| test | Vp | Tp | HS peak du | HS peak r | HS energy | bag |",
+              "|---|---|---|---|---|---|---|"]
+    for t in campaign.tests:
+        bag = f"[{t['bag']}]({t['bag']})" if t.get("bag") else "-"
+        lines.append(f"| {t['id']} | {t['vp']:.3f} | {t['tp']:.3f} | {t['hs']['peak_du']:.4f} | "
+                     f"{t['hs']['peak_r']:.0f} | {t['hs']['energy']:.0f} | {bag} |")
+    lines += ["", "## Figures", ""] + [f"![{p.stem}]({p.name})" for p in paths]
+    (out / "summary.md").write_text("\n".join(lines) + "\n")
+    summary["figures"] = [str(p) for p in paths]
+    summary["summary"] = str(out / "summary.md")
+    return summary
