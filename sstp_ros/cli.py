@@ -56,11 +56,60 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_node(args) -> int:
-    if args.which == "ns":
-        from sstp_ros.nodes.ns_node import main
-    else:
-        from sstp_ros.nodes.ps_node import main
-    return main(args.ros_args)
+    import importlib
+
+    module = {"ns": "ns_node", "ps": "ps_node", "recorder": "recorder",
+              "supervisor": "supervisor"}[args.which]
+    return importlib.import_module(f"sstp_ros.nodes.{module}").main(args.ros_args)
+
+
+def cmd_campaign(args) -> int:
+    """The main job: an SSTP campaign, over DDS (default) or --offline in-process."""
+    out = Path(args.out)
+
+    def progress(line: str) -> None:
+        print(line, file=sys.stderr if args.json else sys.stdout, flush=True)
+
+    try:
+        if args.offline:
+            from sstp_ros.campaign import run_offline
+
+            summary = run_offline(args.config, out, resume=args.resume, seed=args.seed,
+                                  mc_cache=args.mc_cache, progress=progress)
+            summary["ok"] = True
+        else:
+            from sstp_ros.campaign_launch import run_dds_campaign
+
+            if args.seed is not None:
+                raise ValueError("--seed is for --offline; set protocol.seed in the config")
+            summary = run_dds_campaign(args.config, out, time_scale=args.time_scale,
+                                       resume=args.resume, ps=args.ps,
+                                       watchdog_timeout=args.watchdog_timeout,
+                                       mc_cache=args.mc_cache, progress=progress)
+    except (ValueError, FileExistsError) as exc:
+        print(f"sstp: {exc}", file=sys.stderr)
+        return 2
+    _print(summary, args.json)
+    if not summary.get("ok"):
+        print(f"sstp: campaign failed: {summary.get('reason')}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_redrive(args) -> int:
+    from sstp_ros.hs_test import HSTestError
+    from sstp_ros.redrive import RedriveOptions, redrive
+
+    opts = RedriveOptions(ps=args.ps, config=args.config, ideal=args.ideal, seed=args.seed,
+                          record=Path(args.record) if args.record else None,
+                          step_timeout=args.step_timeout)
+    try:
+        result = redrive(Path(args.bag), opts)
+    except (HSTestError, ValueError, FileNotFoundError, FileExistsError) as exc:
+        print(f"sstp: redrive failed: {exc}", file=sys.stderr)
+        return 1
+    _print(result, args.json)
+    return 0
 
 
 HS_FIGURES = ("steps", "late_steps", "late_fraction", "steps_per_s", "latency_p50_ms",
@@ -203,8 +252,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="loop: 1 real time, >1 slowed, 0 lock-step")
     sp.set_defaults(func=cmd_bench)
 
-    sp = sub.add_parser("node", help="run a node process: ns (integrator) or ps (emulator)")
-    sp.add_argument("which", choices=("ns", "ps"))
+    sp = sub.add_parser("node", help="run a node process: ns, ps, recorder or supervisor")
+    sp.add_argument("which", choices=("ns", "ps", "recorder", "supervisor"))
     sp.add_argument("ros_args", nargs=argparse.REMAINDER, help="--ros-args -p name:=value ...")
     sp.set_defaults(func=cmd_node)
 
@@ -222,10 +271,52 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--watchdog-timeout", type=float, default=0.1,
                     help="abort when a measurement is this late [s]")
     sp.set_defaults(func=cmd_hs_test)
+
+    sub.add_parser("record", help="record topics to a rosbag2-compatible MCAP bag "
+                   "([-a | --topics T ... | --regex R] [--exclude R] -o DIR)")
+    sub.add_parser("replay", help="play a bag back over DDS (BAG [--rate R] [--loop] ...; "
+                   "sstp replay -h)")
+
+    sp = sub.add_parser("redrive", help="send a recorded test's commands to a PS, compare")
+    common(sp)
+    sp.add_argument("bag", help="bag of the recorded test (/hs/command, /hs/measurement)")
+    sp.add_argument("--ps", choices=("emulator", "external"), default="emulator",
+                    help="start the PS emulator (--config), or use a PS node that already runs")
+    sp.add_argument("--ideal", action="store_true", help="emulator: ideal actuator, no noise")
+    sp.add_argument("--seed", type=int, default=0, help="emulator: sensor-noise seed")
+    sp.add_argument("--record", default=None, help="write the re-driven stream to this bag")
+    sp.add_argument("--step-timeout", type=float, default=5.0,
+                    help="give up when a command is unanswered this long [s]")
+    sp.set_defaults(func=cmd_redrive)
+
+    sp = sub.add_parser("campaign", help="the main job: an SSTP campaign (over DDS by default)")
+    sp.add_argument("--config", default="config/verification2.yaml", help="campaign YAML")
+    sp.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    sp.add_argument("--out", default="runs/campaign", help="campaign directory")
+    sp.add_argument("--resume", action="store_true", help="continue a stopped campaign")
+    sp.add_argument("--offline", action="store_true",
+                    help="emulated HS and CS in-process, no ROS")
+    sp.add_argument("--time-scale", type=float, default=0.0,
+                    help="1 real time, >1 slowed, 0 lock-step (default)")
+    sp.add_argument("--ps", choices=("emulator", "external"), default="emulator")
+    sp.add_argument("--watchdog-timeout", type=float, default=2.0,
+                    help="abort a test when a measurement is this late [s]")
+    sp.add_argument("--seed", type=int, default=None, help="override protocol.seed (offline)")
+    sp.add_argument("--mc-cache", default="runs/cache", help="Monte Carlo map cache")
+    sp.set_defaults(func=cmd_campaign)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["record"]:  # the recorder parses its own options (and --ros-args)
+        from sstp_ros.nodes.recorder import main as record
+
+        return record(argv[1:])
+    if argv[:1] == ["replay"]:  # so is the replayer
+        from sstp_ros.nodes.replayer import main as replay
+
+        return replay(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -58,7 +58,7 @@ def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
         raise ValueError(f"--ps must be 'emulator' or 'external', got {opts.ps!r}")
 
 
-def _ros_args(params: dict[str, object]) -> list[str]:
+def ros_args(params: dict[str, object]) -> list[str]:
     """``--ros-args -p k:=v`` with types the nodes declared (floats stay floats)."""
     out = ["--ros-args"]
     for key, value in params.items():
@@ -72,7 +72,7 @@ def _ros_args(params: dict[str, object]) -> list[str]:
     return out
 
 
-def _node_env() -> dict[str, str]:
+def node_env() -> dict[str, str]:
     """Own domain (localhost only) unless ROS_DOMAIN_ID is set; this checkout importable."""
     if "ROS_DOMAIN_ID" in os.environ:
         env = dict(os.environ)
@@ -83,10 +83,10 @@ def _node_env() -> dict[str, str]:
     return env
 
 
-class _LabClient:
+class LabClient:
     """The launcher's own rclpy node: PS lifecycle, NS start, bounded waits."""
 
-    def __init__(self) -> None:
+    def __init__(self, name: str = "hs_test_launcher") -> None:
         import rclpy
         from lifecycle_msgs.srv import ChangeState, GetState
         from rclpy.context import Context
@@ -98,7 +98,7 @@ class _LabClient:
 
         self.context = Context()
         rclpy.init(context=self.context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
-        self.node = rclpy.create_node("hs_test_launcher", context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.change_state = self.node.create_client(ChangeState, c.PS_CHANGE_STATE_SERVICE)
@@ -197,7 +197,7 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
     ``ok = False`` with the reason and whatever figures the NS reported.
     """
     check_options(cfg, opts)
-    env = _node_env()
+    env = node_env()
     n_steps = round(cfg.simulation.duration / cfg.simulation.dt)
     limit = 60.0 + 0.01 * n_steps + cfg.simulation.duration * opts.time_scale
     with tempfile.TemporaryDirectory(prefix="sstp-hs-") as tmp:
@@ -211,13 +211,13 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             "test_id": opts.test_id or f"hs-{os.getpid()}", "time_scale": float(opts.time_scale),
             "watchdog_timeout": float(opts.watchdog_timeout), "result_file": str(result_file),
         }
-        specs = [NodeSpec("ns", [*python, "ns", *_ros_args(ns_params)], env,
+        specs = [NodeSpec("ns", [*python, "ns", *ros_args(ns_params)], env,
                           ready_name="ns_integrator")]
         if opts.ps == "emulator":
             ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed}
-            specs.append(NodeSpec("ps", [*python, "ps", *_ros_args(ps_params)], env))
+            specs.append(NodeSpec("ps", [*python, "ps", *ros_args(ps_params)], env))
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
-            client = _LabClient()
+            client = LabClient()
             try:
                 client.prepare_ps()
                 client.start_ns()

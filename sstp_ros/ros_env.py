@@ -8,6 +8,7 @@ this module sets it when unset; do so before ``rclpy.init`` (``sstp_ros.contract
 from __future__ import annotations
 
 import os
+import socket
 import sys
 from collections.abc import Mapping
 
@@ -23,9 +24,29 @@ def ensure_ament_prefix() -> str:
 
 
 def domain_id_for(pid: int | None = None) -> int:
-    """A ROS_DOMAIN_ID in 1..101 derived from a PID, so concurrent test sessions differ."""
+    """A free ROS_DOMAIN_ID in 1..101, starting from one derived from a PID.
+
+    Two PIDs can map to the same domain, so a domain whose first participant's discovery port
+    is already bound on this host (another HS running) is skipped.
+    """
     pid = os.getpid() if pid is None else pid
-    return TEST_DOMAIN_MIN + pid % (TEST_DOMAIN_MAX - TEST_DOMAIN_MIN + 1)
+    span = TEST_DOMAIN_MAX - TEST_DOMAIN_MIN + 1
+    for offset in range(span):
+        domain = TEST_DOMAIN_MIN + (pid + offset) % span
+        if not domain_in_use(domain):
+            return domain
+    return TEST_DOMAIN_MIN + pid % span
+
+
+def domain_in_use(domain_id: int) -> bool:
+    """Whether a DDS participant already holds the domain's first unicast discovery port
+    (RTPS port mapping: 7400 + 250 d + 10)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        try:
+            sock.bind(("127.0.0.1", 7410 + 250 * domain_id))
+        except OSError:
+            return True
+    return False
 
 
 def isolated_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, str]:

@@ -47,7 +47,7 @@ class SpringPS:
         self.actuator_ids = list(actuator_ids)
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, seed: int | None = None) -> None:
         self.last = np.zeros(len(self.actuator_ids))
         self.peak = 0.0
         self.held = False

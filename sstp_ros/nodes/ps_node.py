@@ -45,7 +45,8 @@ class PSModel(Protocol):
 
     actuator_ids: list[str]
 
-    def reset(self) -> None: ...
+    def reset(self, seed: int | None = None) -> None:
+        """Virgin specimen, actuator home; `seed` re-seeds emulated noise (hardware ignores it)."""
 
     def check_command(self, du_cmd: np.ndarray, dt: float) -> str | None: ...
 
@@ -256,7 +257,8 @@ class PSNode(LifecycleNode):
         elif self._state_label == "active":
             response.success, response.message = False, "refused while active; deactivate first"
         else:
-            self.model.reset()
+            # the current `seed` parameter: a supervisor seeds every test's noise this way
+            self.model.reset(seed=int(self.get_parameter("seed").value))
             self._reason = ""
             self._applied = 0
             response.success, response.message = True, "specimen reset"

@@ -20,6 +20,7 @@ readable up to its last complete chunk (``sstp_ros.bag.reindex`` completes it).
 from __future__ import annotations
 
 import argparse
+import json
 import queue
 import re
 import sys
@@ -34,6 +35,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
+from std_srvs.srv import Trigger
 
 from sstp_ros import bag
 from sstp_ros import contract as c
@@ -102,43 +104,86 @@ class _NewTopic:
     type_hash: str
 
 
+@dataclass(frozen=True)
+class _Split:
+    """Close the current bag and continue in `path` (None: record nothing until next split)."""
+
+    path: Path | None
+    done: threading.Event = field(default_factory=threading.Event)
+
+
+WriterFactory = Callable[[Path], bag.BagWriter]
+
+
 @dataclass
 class BagThread:
-    """The writer thread: drains the queue into a BagWriter and closes it at the end."""
+    """The writer thread: drains the queue into the open BagWriter, closing it at the end.
 
-    writer: bag.BagWriter
+    Control items travel in the same queue as messages, so a split happens exactly after every
+    message that was received before it was asked for.
+    """
+
+    writer: bag.BagWriter | None
+    make_writer: WriterFactory | None = None
     items: queue.SimpleQueue = field(default_factory=queue.SimpleQueue)
     error: BaseException | None = None
 
     def __post_init__(self) -> None:
+        self._topics: list[_NewTopic] = []
+        self._closed: dict = {}
         self._thread = threading.Thread(target=self._run, name="bag-writer", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
-        writer, items = self.writer, self.items
-        timeout = writer.flush_period / 2
+        items = self.items
         try:
             while True:
+                period = self.writer.flush_period if self.writer else bag.DEFAULT_FLUSH_PERIOD
                 try:
-                    item = items.get(timeout=timeout)
+                    item = items.get(timeout=period / 2)
                 except queue.Empty:
-                    writer.flush_if_due()
+                    if self.writer is not None:
+                        self.writer.flush_if_due()
                     continue
                 if item is None:
                     break
                 if isinstance(item, _NewTopic):
-                    writer.add_topic(
-                        item.topic,
-                        item.msgtype,
-                        offered_qos=item.offered_qos,
-                        type_hash=item.type_hash,
-                    )
-                else:
-                    writer.write(*item)
+                    self._topics.append(item)
+                    if self.writer is not None:
+                        self._add(item)
+                elif isinstance(item, _Split):
+                    self._close()
+                    if item.path is not None:
+                        self.writer = self.make_writer(item.path)
+                        for topic in self._topics:
+                            self._add(topic)
+                    item.done.set()
+                elif self.writer is not None:
+                    self.writer.write(*item)
         except BaseException as exc:  # reported by stop(); the bag still closes
             self.error = exc
         finally:
-            writer.close()
+            self._close()
+
+    def _add(self, item: _NewTopic) -> None:
+        self.writer.add_topic(
+            item.topic, item.msgtype, offered_qos=item.offered_qos, type_hash=item.type_hash
+        )
+
+    def _close(self) -> None:
+        if self.writer is not None:
+            self._closed = self.writer.close()
+            self.writer = None
+
+    def split(self, path: Path | None, timeout: float = 30.0) -> dict:
+        """Close the open bag (returning its metadata) and open `path`, if given."""
+        request = _Split(path)
+        self.items.put(request)
+        if not request.done.wait(timeout):
+            raise RuntimeError(f"bag split to {path} did not complete in {timeout} s")
+        if self.error is not None:
+            raise RuntimeError(f"bag writer failed: {self.error!r}") from self.error
+        return self._closed
 
     def stop(self) -> dict:
         """Write everything queued, close the bag, and return its metadata."""
@@ -146,7 +191,7 @@ class BagThread:
         self._thread.join()
         if self.error is not None:
             raise RuntimeError(f"bag writer failed: {self.error!r}") from self.error
-        return self.writer.metadata()
+        return self._closed
 
 
 class Recorder(Node):
@@ -161,6 +206,7 @@ class Recorder(Node):
         discovery_period: float = DEFAULT_DISCOVERY_PERIOD,
     ) -> None:
         super().__init__(NODE_NAME)
+        self._sink = sink
         self._put = sink.items.put
         self._select = select
         self._depth = depth
@@ -168,6 +214,21 @@ class Recorder(Node):
         self._skipped: set[str] = set()
         self.discover()
         self._timer = self.create_timer(discovery_period, self.discover)
+        # per-test bags: set ``next_bag`` then call ``~/split`` ("" = record nothing)
+        self.declare_parameter("next_bag", "")
+        self.create_service(Trigger, "~/split", self._on_split)
+
+    def _on_split(self, request: Trigger.Request, response: Trigger.Response):
+        """Close the open bag and open ``next_bag``; answers once the old bag is on disk."""
+        target = str(self.get_parameter("next_bag").value)
+        try:
+            closed = self._sink.split(Path(target) if target else None)
+        except (RuntimeError, OSError, ValueError) as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        response.success = True
+        response.message = json.dumps({"closed": closed.get("message_count"), "open": target})
+        return response
 
     def discover(self) -> None:
         """Subscribe to every selected topic that now has a publisher."""
@@ -243,6 +304,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--regex", "-e", help="record topics matching this regex")
     parser.add_argument("--exclude", "-x", help="skip topics matching this regex")
     parser.add_argument("-o", "--output", type=Path, help="bag directory (must not hold a bag)")
+    parser.add_argument(
+        "--idle", action="store_true",
+        help="open no bag until ~/split is called (per-test bags; -o is then ignored)",
+    )
     parser.add_argument("--depth", type=int, default=DEFAULT_DEPTH, help="reader queue depth")
     parser.add_argument(
         "--chunk-size", type=int, default=bag.DEFAULT_CHUNK_SIZE, help="bytes per MCAP chunk"
@@ -274,8 +339,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         re.compile(args.regex) if args.regex else None,
         re.compile(args.exclude) if args.exclude else None,
     )
-    out = args.output or default_bag_dir()
-    sink = BagThread(bag.BagWriter(out, chunk_size=args.chunk_size, flush_period=args.flush_period))
+    def make_writer(path: Path) -> bag.BagWriter:
+        return bag.BagWriter(path, chunk_size=args.chunk_size, flush_period=args.flush_period)
+
+    out = None if args.idle else (args.output or default_bag_dir())
+    sink = BagThread(make_writer(out) if out else None, make_writer)
     rclpy.init(args=argv)
     node = None
     executor = SingleThreadedExecutor()
@@ -283,7 +351,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         node = Recorder(sink, select, depth=args.depth, discovery_period=args.discovery_period)
         executor.add_node(node)
         print(c.ready_line(NODE_NAME), flush=True)
-        print(f"recording to {out}", flush=True)
+        print(f"recording to {out or '(idle until ~/split)'}", flush=True)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -293,7 +361,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
         info = sink.stop()
-        print(f"closed {out}: {info['message_count']} messages", flush=True)
+        print(f"closed {out or 'recorder'}: {info.get('message_count', 0)} messages", flush=True)
     return 0
 
 

@@ -1,0 +1,82 @@
+"""``sstp campaign`` over DDS: what a launch file would do for the main job.
+
+Validates the campaign first (nothing starts on bad input), then starts the NS, the PS
+emulator (unless an external PS is used), the recorder (per-test bags) and the supervisor as
+separate processes on their own ROS_DOMAIN_ID, relays the supervisor's progress lines, and
+stops every process it started, by PID, whatever happens.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from sstp_ros.campaign import load_campaign
+from sstp_ros.hs_test import node_env, ros_args
+from sstp_ros.processes import NodeSpec, running_nodes
+
+
+def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
+                     resume: bool = False, ps: str = "emulator", watchdog_timeout: float = 2.0,
+                     mc_cache: str = "runs/cache", progress=None) -> dict:
+    import json
+
+    ccfg, ecfg = load_campaign(config)  # ConfigError names file and key; nothing started yet
+    if time_scale < 0:
+        raise ValueError(f"--time-scale = {time_scale} must be >= 0")
+    if ps not in ("emulator", "external"):
+        raise ValueError(f"--ps must be 'emulator' or 'external', got {ps!r}")
+    out.mkdir(parents=True, exist_ok=True)
+    if (out / "campaign.json").exists() and not resume:
+        raise FileExistsError(f"{out / 'campaign.json'} exists: use --resume or another --out")
+    experiment = out / "experiment.yaml"  # the exact experiment every node uses
+    experiment.write_text(yaml.safe_dump(ecfg.model_dump(mode="json"), sort_keys=False))
+    (out / "summary.json").unlink(missing_ok=True)
+    env = node_env()
+    node = [sys.executable, "-m", "sstp_ros.cli", "node"]
+    specs = [
+        NodeSpec("ns", [*node, "ns", *ros_args({"config": str(experiment)})], env,
+                 ready_name="ns_integrator"),
+        NodeSpec("recorder", [*node, "recorder", "--idle"], env),
+    ]
+    if ps == "emulator":
+        ps_params = {"config": str(experiment), "ideal": ccfg.hs.ideal, "seed": 0}
+        specs.insert(1, NodeSpec("ps", [*node, "ps", *ros_args(ps_params)], env))
+    supervisor = [*node, "supervisor", "--campaign", str(Path(config).resolve()),
+                  "--experiment", str(experiment.resolve()), "--out", str(out.resolve()),
+                  "--time-scale", repr(float(time_scale)),
+                  "--watchdog-timeout", repr(float(watchdog_timeout)),
+                  "--mc-cache", str(Path(mc_cache).resolve())]
+    if resume:
+        supervisor.append("--resume")
+    specs.append(NodeSpec("supervisor", supervisor, env, ready_timeout=60.0))
+    logs = out / "logs"
+    logs.mkdir(exist_ok=True)
+    start = time.perf_counter()
+    with running_nodes(specs, pid_file=out / "pids.json", log_dir=logs) as procs:
+        sup, seen, dead = procs["supervisor"], 0, set()
+        say = progress or (lambda line: None)
+        while True:
+            alive = sup.alive()
+            lines = sup.log().splitlines()
+            for line in lines[seen:]:
+                if line.startswith(("test ", "supervisor:")):
+                    say(line)
+            seen = len(lines)
+            if not alive:
+                break
+            for name, proc in procs.items():
+                if name not in dead and not proc.alive():
+                    dead.add(name)
+                    say(f"{name} process exited ({proc.popen.returncode})")
+            time.sleep(0.2)
+    summary_path = out / "summary.json"
+    if not summary_path.exists():
+        return {"ok": False, "reason": f"supervisor exited without a summary, see {logs}"}
+    summary = json.loads(summary_path.read_text())
+    summary["campaign_wall_s"] = summary.pop("wall_s", None)  # HS tests + CS + protocol
+    summary["wall_s"] = time.perf_counter() - start  # everything, node start-up included
+    return summary

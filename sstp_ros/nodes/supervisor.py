@@ -1,0 +1,220 @@
+"""Supervisor node ``supervisor``: an SSTP campaign over DDS, one HS test at a time.
+
+For every test the SSTP engine picks (Vp, Tp); the supervisor sets the NS parameters,
+re-configures the PS with the test's noise seed, resets and activates it, opens a per-test bag
+on the recorder, starts the NS, waits for the end, closes the bag, and takes the three
+responses from the *recorded* measurement stream (the log is the evidence, not the NS's word;
+both are kept and must agree). The campaign state is in campaign.json after every test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sstp_ros import bag
+from sstp_ros import contract as c
+from sstp_ros.campaign import Campaign, load_campaign
+from sstp_ros.hs_test import HSTestError, LabClient
+from sstp_ros.nodes.ns_node import NS_NODE_NAME
+from sstp_ros.physics.responses import RESPONSE_NAMES, responses_from_history
+
+NODE_NAME = "supervisor"
+RECORDER = "recorder"
+DRAIN_S = 0.3  # s: let the recorder take the last measurements off the wire before a split
+
+
+class SupervisorClient(LabClient):
+    """The lab client plus parameters of other nodes, recorder splits and campaign status."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        from rcl_interfaces.srv import SetParameters
+        from std_srvs.srv import Trigger
+
+        self._set = {
+            name: self.node.create_client(SetParameters, f"/{name}/set_parameters")
+            for name in (NS_NODE_NAME, c.PS_NODE_NAME, RECORDER)
+        }
+        self.split_client = self.node.create_client(Trigger, f"/{RECORDER}/split")
+        self.diag = self.node.create_publisher(
+            c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, c.DIAGNOSTICS_QOS
+        )
+
+    def set_parameters(self, node: str, values: dict[str, object]) -> None:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        request = SetParameters.Request()
+        request.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        for name, result in zip(values, self.call(self._set[node], request).results, strict=True):
+            if not result.successful:
+                raise HSTestError(f"/{node}: parameter {name} refused: {result.reason}")
+
+    def split(self, next_bag: Path | None) -> dict:
+        from std_srvs.srv import Trigger
+
+        self.set_parameters(RECORDER, {"next_bag": str(next_bag) if next_bag else ""})
+        reply = self.call(self.split_client, Trigger.Request())
+        if not reply.success:
+            raise HSTestError(f"recorder split failed: {reply.message}")
+        return json.loads(reply.message)
+
+    def prepare_ps_for_test(self, seed: int) -> None:
+        """Reset (with this test's noise seed; a real actuator ignores it) and activate."""
+        self.set_parameters(c.PS_NODE_NAME, {"seed": int(seed)})
+        self.prepare_ps()
+
+    def wait_recorded(self, topics: tuple[str, ...], timeout: float = 30.0) -> None:
+        """Block until the recorder subscribes to every topic (publishers must exist first)."""
+        deadline = time.monotonic() + timeout
+        for topic in topics:
+            while not any(i.node_name == RECORDER
+                          for i in self.node.get_subscriptions_info_by_topic(topic)):
+                if time.monotonic() > deadline:
+                    raise HSTestError(f"recorder did not subscribe to {topic} in {timeout} s")
+                self.drain(0.05)
+        self.drain(DRAIN_S)  # endpoint matching follows discovery by a moment
+
+    def drain(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def publish_status(self, values: dict, level: int = c.OK, message: str = "") -> None:
+        status = c.diagnostic_status(f"{NODE_NAME}: campaign", level, message, values)
+        self.diag.publish(c.diagnostic_array([status], self.node.get_clock().now().to_msg()))
+
+
+def recorded_responses(bag_dir: Path) -> tuple[dict[str, float], int]:
+    """The three responses recomputed from a bag's /hs/measurement stream, and its count."""
+    du, r, names = [], [], set()
+    for _topic, _log, _pub, msg in bag.read_decoded(bag_dir, topics=[c.MEASUREMENT_TOPIC]):
+        du.append(np.asarray(msg.position, float))
+        r.append(np.asarray(msg.effort, float))
+        names.add(tuple(msg.name))
+    if not du:
+        raise HSTestError(f"{bag_dir}: no {c.MEASUREMENT_TOPIC} messages recorded")
+    if len(names) > 1:
+        raise HSTestError(f"{bag_dir}: measurements from several actuator sets {sorted(names)}"
+                          " (a second HS on this ROS_DOMAIN_ID?)")
+    return responses_from_history(np.array(du), np.array(r)), len(du)
+
+
+class DDSTestRunner:
+    """The campaign's HS runner: one test over DDS through long-lived NS, PS and recorder."""
+
+    def __init__(self, client: SupervisorClient, experiment: Path, out_dir: Path,
+                 time_scale: float, watchdog_timeout: float, n_steps: int):
+        self.client, self.experiment, self.out_dir = client, experiment, out_dir
+        self.time_scale, self.watchdog_timeout = time_scale, watchdog_timeout
+        self.limit = 60.0 + 0.01 * n_steps * (1 + time_scale)
+        self._tmp = Path(tempfile.mkdtemp(prefix="sstp-supervisor-"))
+
+    def __call__(self, test_id: int, vp: float, tp: float, seed: int) -> dict:
+        client = self.client
+        bag_rel = Path("bags") / f"test_{test_id:03d}"
+        bag_dir = self.out_dir / bag_rel
+        if bag_dir.exists():  # a test interrupted before it was recorded in campaign.json
+            for f in sorted(bag_dir.iterdir()):
+                f.unlink()
+            bag_dir.rmdir()
+        result_file = self._tmp / f"result_{test_id:03d}.json"
+        client.set_parameters(NS_NODE_NAME, {
+            "config": str(self.experiment), "vp": vp, "tp": tp, "test_id": f"test_{test_id:03d}",
+            "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,
+            "result_file": str(result_file),
+        })
+        client.prepare_ps_for_test(seed)
+        client.split(bag_dir)
+        try:
+            client.start_ns()
+            result = self._wait(result_file)
+        finally:
+            client.deactivate_ps()
+            client.drain(DRAIN_S)
+            client.split(None)
+        if not result.get("ok"):
+            raise HSTestError(f"test {test_id}: {result.get('reason')}")
+        responses, count = recorded_responses(bag_dir)
+        if count != result["steps"]:
+            raise HSTestError(f"test {test_id}: bag holds {count} measurements for "
+                              f"{result['steps']} steps")
+        timing = {k: result.get(k) for k in ("steps", "late_steps", "steps_per_s",
+                                             "latency_p50_ms", "latency_p99_ms", "wall_s")}
+        return {**responses, "bag": str(bag_rel),
+                "ns": {**{k: result[k] for k in RESPONSE_NAMES}, **timing}}
+
+    def _wait(self, path: Path) -> dict:
+        deadline = time.monotonic() + self.limit
+        while not path.exists():
+            if time.monotonic() > deadline:
+                raise HSTestError(f"no result from the NS after {self.limit:.0f} s")
+            self.client.executor.spin_once(timeout_sec=0.05)
+        return json.loads(path.read_text())
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one campaign to its end (or failure) and exit; prints a readiness line first."""
+    import rclpy.utilities
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    p = argparse.ArgumentParser(prog="supervisor", description=__doc__.splitlines()[0])
+    p.add_argument("--campaign", required=True, help="campaign YAML")
+    p.add_argument("--experiment", required=True, help="experiment YAML the NS and PS use")
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--time-scale", type=float, default=0.0)
+    p.add_argument("--watchdog-timeout", type=float, default=2.0)
+    p.add_argument("--mc-cache", default="runs/cache")
+    args = p.parse_args(rclpy.utilities.remove_ros_args(argv))
+
+    from sstp_ros.report.campaign_figures import write_campaign_report
+    from sstp_ros.report.mc_map import cached_mc_map
+
+    ccfg, ecfg = load_campaign(args.campaign)
+    client = SupervisorClient()
+    print(c.ready_line(NODE_NAME), flush=True)
+    try:
+        # configured once: the PS's measurement publisher then lives as long as the campaign,
+        # and the recorder is subscribed to both HS streams before the first test
+        client.prepare_ps()
+        client.deactivate_ps()
+        client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
+        n_steps = round(ecfg.simulation.duration / ecfg.simulation.dt)
+        runner = DDSTestRunner(client, Path(args.experiment).resolve(), args.out,
+                               args.time_scale, args.watchdog_timeout, n_steps)
+        campaign = Campaign(ccfg, ecfg, args.out, runner, resume=args.resume)
+
+        def progress(line: str) -> None:
+            print(line, flush=True)
+            t = campaign.tests[-1]
+            client.publish_status({"test_id": t["id"], "vp": t["vp"], "tp": t["tp"],
+                                   "n_tests": len(campaign.tests),
+                                   **{f"hs_{k}": t["hs"][k] for k in RESPONSE_NAMES},
+                                   **{f"max_{k}": v["value"]
+                                      for k, v in campaign.maxima().items()}}, message=line)
+
+        campaign.run(progress)
+        summary = write_campaign_report(campaign, cached_mc_map(ecfg, ccfg.report.mc_grid,
+                                                                args.mc_cache))
+        summary["ok"] = True
+        client.publish_status({"state": "done", "n_tests": summary["n_tests"]}, message="done")
+    except HSTestError as exc:
+        summary = {"ok": False, "reason": str(exc)}
+        client.publish_status({"state": "failed"}, level=c.ERROR, message=str(exc))
+        print(f"supervisor: campaign stopped: {exc}", file=sys.stderr, flush=True)
+    finally:
+        client.close()
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return 0 if summary["ok"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
