@@ -1,0 +1,166 @@
+"""Re-drive a recorded HS test: its /hs/command stream, open loop, into a PS (``sstp redrive``).
+
+Why: to check a PS (a repaired actuator, a retuned controller, a new emulator build) against a
+test already run, without the NS in the loop: the PS gets exactly the recorded set-points
+(the recorded CDR bytes, lock-step: the next command once the previous one is answered) and
+its new measurements are compared with the recorded ones, step by step (max and RMS
+differences) and through the three responses. Against the ideal emulator a recorded ideal
+emulator test is reproduced exactly.
+
+The PS is driven through the same lifecycle as ``sstp hs-test`` (configure, reset_specimen,
+activate; deactivate at the end) with :class:`sstp_ros.hs_test.LabClient`.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from rclpy.serialization import deserialize_message
+
+from sstp_ros import bag
+from sstp_ros import contract as c
+from sstp_ros.hs_test import HSTestError, LabClient, node_env, ros_args
+from sstp_ros.physics.responses import responses_from_history
+from sstp_ros.processes import NodeSpec, running_nodes
+
+MATCH_TIMEOUT = 15.0  # s, for the PS's command subscription and measurement publisher
+
+
+@dataclass(frozen=True)
+class RedriveOptions:
+    ps: str = "emulator"  # or "external": a PS node named ``ps`` already runs
+    config: str | None = None  # emulator: experiment YAML (None = the default)
+    ideal: bool = False
+    seed: int = 0
+    record: Path | None = None  # bag of the re-driven commands and new measurements
+    step_timeout: float = 5.0
+
+
+#: (stamp ns -> (position, effort)) of a measurement stream.
+Measurements = dict[int, tuple[np.ndarray, np.ndarray]]
+
+
+def _decode(data: bytes) -> c.JointState:
+    return deserialize_message(data, c.JointState)
+
+
+def _arrays(msg: c.JointState) -> tuple[int, np.ndarray, np.ndarray]:
+    return (c.stamp_to_ns(msg.header.stamp), np.array(msg.position, dtype=np.float64),
+            np.array(msg.effort, dtype=np.float64))
+
+
+def recorded_test(bag_path: Path) -> tuple[list[tuple[int, bytes]], Measurements]:
+    """The recorded commands as (stamp ns, CDR bytes) in send order, and the measurements."""
+    commands = [(_arrays(_decode(m.data))[0], m.data)
+                for m in bag.read_messages(bag_path, [c.COMMAND_TOPIC])]
+    measurements = {}
+    for m in bag.read_messages(bag_path, [c.MEASUREMENT_TOPIC]):
+        ns, du, r = _arrays(_decode(m.data))
+        measurements[ns] = (du, r)
+    if not commands:
+        raise ValueError(f"{bag_path}: no {c.COMMAND_TOPIC} messages")
+    return commands, measurements
+
+
+def compare(original: Measurements, new: Measurements) -> dict:
+    """Step-by-step differences over the stamps both have, and both sets of responses."""
+    stamps = sorted(set(original) & set(new))
+    if not stamps:
+        raise ValueError("no stamp is in both measurement streams")
+    du_o, r_o = (np.stack([original[s][i] for s in stamps]) for i in (0, 1))
+    du_n, r_n = (np.stack([new[s][i] for s in stamps]) for i in (0, 1))
+    ddu, dr = du_n - du_o, r_n - r_o
+    return {
+        "compared_steps": len(stamps),
+        "max_abs_diff_du": float(np.abs(ddu).max()),
+        "rms_diff_du": float(np.sqrt(np.mean(ddu**2))),
+        "max_abs_diff_r": float(np.abs(dr).max()),
+        "rms_diff_r": float(np.sqrt(np.mean(dr**2))),
+        "original": responses_from_history(du_o, r_o),
+        "redriven": responses_from_history(du_n, r_n),
+    }
+
+
+class _Driver:
+    """Lock-step sender of recorded commands on the launcher client's node."""
+
+    def __init__(self, client: LabClient, writer: bag.BagWriter | None) -> None:
+        self.client, self.writer = client, writer
+        self.received: Measurements = {}
+        node = client.node
+        self.pub = node.create_publisher(c.COMMAND_TYPE, c.COMMAND_TOPIC, c.HS_QOS)
+        self.sub = node.create_subscription(c.MEASUREMENT_TYPE, c.MEASUREMENT_TOPIC,
+                                            self._on_measurement, c.HS_QOS, raw=True)
+        if writer is not None:
+            from sstp_ros.nodes.recorder import offered_qos_dict
+
+            for topic, msgtype in ((c.COMMAND_TOPIC, c.COMMAND_TYPE),
+                                   (c.MEASUREMENT_TOPIC, c.MEASUREMENT_TYPE)):
+                writer.add_topic(topic, f"sensor_msgs/msg/{msgtype.__name__}",
+                                 offered_qos=[offered_qos_dict(c.HS_QOS)])
+
+    def _on_measurement(self, data: bytes, info: dict) -> None:
+        ns, du, r = _arrays(_decode(data))
+        self.received[ns] = (du, r)
+        if self.writer is not None:
+            self.writer.write(c.MEASUREMENT_TOPIC, data, time.time_ns(), info["source_timestamp"])
+
+    def wait_matched(self) -> None:
+        deadline = time.monotonic() + MATCH_TIMEOUT
+        while self.pub.get_subscription_count() == 0 or self.sub.get_publisher_count() == 0:
+            if time.monotonic() > deadline:
+                raise HSTestError(f"PS topics not matched after {MATCH_TIMEOUT} s")
+            self.client.executor.spin_once(timeout_sec=0.02)
+
+    def run(self, commands: list[tuple[int, bytes]], step_timeout: float) -> None:
+        spin = self.client.executor.spin_once
+        for k, (ns, data) in enumerate(commands, 1):
+            self.pub.publish(data)
+            if self.writer is not None:
+                self.writer.write(c.COMMAND_TOPIC, data, time.time_ns())
+            deadline = time.monotonic() + step_timeout
+            while ns not in self.received:
+                if time.monotonic() > deadline:
+                    raise HSTestError(f"command {k}/{len(commands)} (stamp {ns} ns) unanswered "
+                                      f"after {step_timeout} s (PS tripped? see /diagnostics)")
+                spin(timeout_sec=0.05)
+
+
+def redrive(bag_path: Path, opts: RedriveOptions) -> dict:
+    """Drive the PS with a bag's commands; the comparison (see :func:`compare`) and counts."""
+    if opts.ps not in ("emulator", "external"):
+        raise ValueError(f"--ps must be 'emulator' or 'external', got {opts.ps!r}")
+    commands, original = recorded_test(bag_path)
+    env = node_env()
+    specs = []
+    if opts.ps == "emulator":
+        params = {"config": str(opts.config or ""), "ideal": opts.ideal, "seed": opts.seed}
+        argv = [sys.executable, "-m", "sstp_ros.cli", "node", "ps", *ros_args(params)]
+        specs.append(NodeSpec("ps", argv, env))
+    writer = bag.BagWriter(opts.record) if opts.record is not None else None
+    try:
+        with running_nodes(specs):
+            client = LabClient("redrive")
+            try:
+                driver = _Driver(client, writer)
+                client.prepare_ps()
+                driver.wait_matched()
+                t0 = time.monotonic()
+                driver.run(commands, opts.step_timeout)
+                wall_s = time.monotonic() - t0
+            finally:
+                client.deactivate_ps()
+                client.close()
+    finally:
+        if writer is not None:
+            writer.close()
+    result = {"commands": len(commands), "measurements": len(driver.received),
+              "steps_per_s": len(commands) / wall_s if wall_s > 0 else None}
+    result.update(compare(original, driver.received))
+    if opts.record is not None:
+        result["record"] = str(opts.record)
+    return result

@@ -1,0 +1,180 @@
+"""``sstp hs-test --ps external`` against actuator nodes that are not the shipped emulator.
+
+Two external PS nodes, each a separate process started before the test and stopped by PID:
+
+- ``LinearSpringPS`` below, written from ``docs/contract.md`` alone (rclpy and message types
+  only, nothing of this project): an ideal actuator on a linear spring, r = k du;
+- the shipped template ``sstp_ros.nodes.actuator_template`` with its loopback spring.
+
+Both must reproduce the offline linear solution (``simulate`` with ``hs_model: linear``).
+Tolerance: 1e-9 relative. The DDS test performs the same IEEE operations as the offline one
+(the NS step function is shared and r = k * du is one multiplication either way), so the
+responses agree to the last bit in practice; the margin only admits a different operation
+order in a future restoring model, never a lost or repeated step (that is ~1e-3 or worse).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+K = 4.0e5  # N/m, the Bouc-Wen spring's initial stiffness A
+VP, TP = 0.44, 2.20
+RTOL = 1e-9
+
+
+def main() -> int:
+    """The contract's PS, minimally: a lifecycle node ``ps`` with a linear spring."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_srvs.srv import Trigger
+
+    hs_qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                        depth=1, durability=DurabilityPolicy.VOLATILE)
+    ok = TransitionCallbackReturn.SUCCESS
+
+    class LinearSpringPS(LifecycleNode):
+        def __init__(self) -> None:
+            super().__init__("ps")
+            self.ids, self.active, self.configured, self.last_ns = ["act1"], False, False, 0
+            self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+            self.create_service(Trigger, "~/reset_specimen", self.on_reset)
+
+        def on_configure(self, state):
+            self.pub = self.create_publisher(JointState, "/hs/measurement", hs_qos)
+            self.create_subscription(JointState, "/hs/command", self.on_command, hs_qos)
+            self.configured = True
+            return ok
+
+        def on_activate(self, state):
+            self.active, self.last_ns = True, 0
+            return ok
+
+        def on_deactivate(self, state):
+            self.active = False  # hold: an ideal actuator stays where it is
+            return ok
+
+        def on_reset(self, request, response):
+            response.success = self.configured and not self.active
+            return response
+
+        def on_command(self, msg) -> None:
+            if not self.active:
+                return
+            ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            du = list(msg.position)
+            if (list(msg.name) != self.ids or len(du) != 1 or not math.isfinite(du[0])
+                    or ns <= self.last_ns):
+                self.active = False
+                self.trigger_deactivate()
+                return
+            self.last_ns = ns
+            self.pub.publish(JointState(header=msg.header, name=self.ids, position=du,
+                                        effort=[K * du[0]]))
+
+    rclpy.init()
+    node = LinearSpringPS()
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    print("SSTP-READY ps", flush=True)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        rclpy.try_shutdown()
+    return 0
+
+
+def linear_experiment(tmp_path: Path) -> Path:
+    from sstp_ros.config import DEFAULT_EXPERIMENT
+
+    data = yaml.safe_load(DEFAULT_EXPERIMENT.read_text())
+    data["simulation"]["duration"] = 3.0
+    data["specimen"][0]["hs_model"] = {"type": "linear", "k": K}
+    path = tmp_path / "linear.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+ACTUATORS = {
+    "in_test_spring": [sys.executable, __file__],
+    "template": [sys.executable, "-m", "sstp_ros.nodes.actuator_template", "--ros-args",
+                 "-p", f"stiffness:={K!r}"],
+}
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("actuator", list(ACTUATORS))
+def test_external_linear_actuator_matches_offline(ros_env_vars, tmp_path, actuator):
+    from sstp_ros.config import load_experiment
+    from sstp_ros.physics.responses import RESPONSE_NAMES
+    from sstp_ros.physics.simulate import simulate
+    from sstp_ros.processes import NodeSpec, start_node, stop_node
+
+    config = linear_experiment(tmp_path)
+    ps = start_node(NodeSpec("ps", ACTUATORS[actuator], ros_env_vars), tmp_path)
+    try:
+        run = subprocess.run(
+            [sys.executable, "-m", "sstp_ros.cli", "hs-test", "--ps", "external", "--json",
+             "--config", str(config), "--vp", str(VP), "--tp", str(TP),
+             "--watchdog-timeout", "2.0"],
+            env=ros_env_vars, capture_output=True, text=True, timeout=80)
+        assert ps.alive(), ps.log()
+    finally:
+        stop_node(ps)
+    assert run.returncode == 0, run.stderr + ps.log()
+    out = json.loads(run.stdout.splitlines()[-1])
+    offline = simulate(load_experiment(config), VP, TP, "hs").responses
+    for key in RESPONSE_NAMES:
+        rel = abs(out[key] - offline[key][0]) / abs(offline[key][0])
+        print(f"{actuator} {key}: DDS {out[key]:.9g} offline {offline[key][0]:.9g} rel {rel:.1e}")
+        assert rel <= RTOL, key
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize("bad", ["nan", "stroke", "name"])
+def test_template_refuses_unsafe_commands_and_holds(ros_env_vars, tmp_path, bad):
+    import time
+
+    from lifecycle_msgs.msg import Transition
+    from std_srvs.srv import Trigger
+
+    from sstp_ros import contract as c
+    from sstp_ros.hs_test import LabClient
+    from sstp_ros.processes import NodeSpec, start_node, stop_node
+
+    ps = start_node(NodeSpec("ps", ACTUATORS["template"], ros_env_vars), tmp_path)
+    client = LabClient("template_probe")
+    try:
+        client.prepare_ps()
+        assert client.ps_state() == "active"
+        assert not client.call(client.reset, Trigger.Request()).success  # never while active
+        pub = client.node.create_publisher(c.COMMAND_TYPE, c.COMMAND_TOPIC, c.HS_QOS)
+        target, names = {"nan": (math.nan, ["act1"]), "stroke": (1.0, ["act1"]),
+                         "name": (0.0, ["other"])}[bad]
+        deadline = time.monotonic() + 15.0
+        while client.ps_state() == "active" and time.monotonic() < deadline:
+            pub.publish(c.make_joint_state(names, [target], stamp=c.step_stamp(1, 10**6)))
+            client.executor.spin_once(timeout_sec=0.1)
+        assert client.ps_state() == "inactive", ps.log()
+        assert "trip" in ps.log()
+        assert client.transition(Transition.TRANSITION_ACTIVATE)  # a held PS can run again
+    finally:
+        client.deactivate_ps()
+        client.close()
+        stop_node(ps)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
