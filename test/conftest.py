@@ -54,16 +54,21 @@ def rclpy_context(ros_env_vars: dict[str, str], ros_domain_id: int) -> Iterator[
 
 @pytest.fixture(autouse=True)
 def _bounded_ros_test(request: pytest.FixtureRequest) -> Iterator[None]:
-    """Hard upper bound for ROS tests (no pytest-timeout here): SIGALRM fails a hung test."""
-    if request.node.get_closest_marker("ros") is None:
+    """Hard upper bound for ROS tests (no pytest-timeout here): SIGALRM fails a hung test.
+
+    ``@pytest.mark.ros(limit=S)`` raises the bound for a test that runs a whole campaign.
+    """
+    marker = request.node.get_closest_marker("ros")
+    if marker is None:
         yield
         return
+    limit = int(marker.kwargs.get("limit", ROS_TEST_LIMIT))
 
     def expire(signum: int, frame: object) -> None:
-        raise TimeoutError(f"{request.node.nodeid} exceeded {ROS_TEST_LIMIT} s")
+        raise TimeoutError(f"{request.node.nodeid} exceeded {limit} s")
 
     previous = signal.signal(signal.SIGALRM, expire)
-    signal.alarm(ROS_TEST_LIMIT)
+    signal.alarm(limit)
     try:
         yield
     finally:

@@ -1,0 +1,132 @@
+"""The main job end to end over DDS: NS, PS, recorder and supervisor as separate processes."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from sstp_ros import bag
+
+pytestmark = pytest.mark.ros(limit=400)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def campaign_config(tmp_path_factory) -> Path:
+    """Verification #2 on a 3 s record, 6 tests: the real pipeline, small."""
+    d = tmp_path_factory.mktemp("dds-campaign")
+    exp = yaml.safe_load((ROOT / "config/structure_2dof.yaml").read_text())
+    exp["simulation"]["duration"] = 3.0
+    (d / "exp.yaml").write_text(yaml.safe_dump(exp))
+    camp = yaml.safe_load((ROOT / "config/verification2.yaml").read_text())
+    camp["experiment"] = "exp.yaml"
+    camp["protocol"].update(max_tests=6, min_tests=6, n_candidates=256)
+    camp["report"]["mc_grid"] = 6
+    (d / "campaign.yaml").write_text(yaml.safe_dump(camp))
+    return d / "campaign.yaml"
+
+
+def _campaign(config: Path, out: Path, env: dict, *extra: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "sstp_ros.cli", "campaign", "--config", str(config),
+           "--out", str(out), "--mc-cache", str(out.parent / "cache"), "--json", *extra]
+    return subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _pids_gone(out: Path) -> None:
+    pids = json.loads((out / "pids.json").read_text()) if (out / "pids.json").exists() else {}
+    for pid in pids.values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
+@pytest.fixture(scope="module")
+def finished(campaign_config, ros_env_vars, tmp_path_factory):
+    out = tmp_path_factory.mktemp("whole") / "run"
+    proc = _campaign(campaign_config, out, ros_env_vars)
+    stdout, stderr = proc.communicate(timeout=350)
+    assert proc.returncode == 0, stderr
+    return out, json.loads(stdout), stderr
+
+
+def test_campaign_over_dds_completes_and_reports(finished):
+    out, summary, stderr = finished
+    assert summary["ok"] and summary["n_tests"] == 6
+    assert set(summary["maxima"]) == {"peak_du", "peak_r", "energy"}
+    assert summary["wall_s"] > 0
+    assert (out / "summary.md").exists() and (out / "figure5_convergence.png").exists()
+    assert stderr.count("test ") >= 6  # a progress line per test
+
+
+def test_bags_open_with_rosbags_and_mcap_ros2_and_counts_match_steps(finished):
+    from mcap_ros2.reader import read_ros2_messages
+    from rosbags.highlevel import AnyReader
+
+    out, _, _ = finished
+    tests = json.loads((out / "campaign.json").read_text())["tests"]
+    for t in tests:
+        path = out / t["bag"]
+        with AnyReader([path]) as reader:  # no typestore: it must parse our schemas
+            counts = {c.topic: c.msgcount for c in reader.connections}
+            meas = [c for c in reader.connections if c.topic == "/hs/measurement"]
+            first = next(reader.messages(connections=meas))
+            msg = reader.deserialize(first[2], meas[0].msgtype)
+            assert len(msg.position) == 1 and len(msg.effort) == 1
+        assert counts["/hs/measurement"] == t["ns"]["steps"] == 3000
+        assert counts["/hs/command"] == 3000
+        n = sum(1 for _ in read_ros2_messages(str(bag.mcap_path(path)),
+                                              topics=["/hs/measurement"]))
+        assert n == 3000
+
+
+def test_peaks_recomputed_from_bag_equal_campaign_json(finished):
+    from sstp_ros.nodes.supervisor import recorded_responses
+
+    out, _, _ = finished
+    for t in json.loads((out / "campaign.json").read_text())["tests"]:
+        responses, _ = recorded_responses(out / t["bag"])
+        assert responses == t["hs"]
+        # the NS's own figures from the live stream agree with the log
+        for key, value in responses.items():
+            assert t["ns"][key] == pytest.approx(value, rel=1e-12)
+
+
+def test_no_process_left_running(finished):
+    _pids_gone(finished[0])
+
+
+def test_killed_supervisor_resumes_to_the_same_design(finished, campaign_config, ros_env_vars,
+                                                      tmp_path):
+    out = tmp_path / "cut"
+    proc = _campaign(campaign_config, out, ros_env_vars)
+    state = out / "campaign.json"
+    deadline = time.monotonic() + 300
+    while not (state.exists() and len(json.loads(state.read_text())["tests"]) >= 3):
+        assert proc.poll() is None, proc.communicate()[1]
+        assert time.monotonic() < deadline
+        time.sleep(0.2)
+    os.kill(json.loads((out / "pids.json").read_text())["supervisor"], signal.SIGKILL)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode != 0
+    done = len(json.loads(state.read_text())["tests"])
+    assert 3 <= done < 6, stderr
+
+    resumed = _campaign(campaign_config, out, ros_env_vars, "--resume")
+    stdout, stderr = resumed.communicate(timeout=350)
+    assert resumed.returncode == 0, stderr
+    ids = [int(line.split()[1]) for line in stderr.splitlines() if line.startswith("test ")]
+    assert ids == list(range(done, 6))  # no finished HS test repeated
+    whole = json.loads((finished[0] / "campaign.json").read_text())
+    again = json.loads(state.read_text())
+    np.testing.assert_array_equal(again["design"]["X"], whole["design"]["X"])
+    assert [t["hs"] for t in again["tests"]] == [t["hs"] for t in whole["tests"]]
+    _pids_gone(out)
