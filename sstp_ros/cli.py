@@ -136,7 +136,7 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
         out.update({k: result[k] for k in ("peak_du", "peak_r", "energy") if k in result})
         out.update(_test_settings(cfg, opts.vp, opts.tp, "hs"), test_id=result.get("test_id"),
                    time_scale=opts.time_scale, ideal=opts.ideal)
-        keys += ("step", "abort_monotonic_s", "unanswered_s", "silence_s")
+        keys += ("step", "abort_monotonic_s", "unanswered_s", "silence_s", "bag")
     out.update({k: result[k] for k in keys if k in result})
     _print(out, as_json)
     if not out["ok"]:
@@ -152,7 +152,7 @@ def cmd_hs_test(args) -> int:
     opts = HSTestOptions(
         vp=args.vp, tp=args.tp, time_scale=args.time_scale, ideal=args.ideal, ps=args.ps,
         pid_file=Path(args.pid_file) if args.pid_file else None, seed=args.seed,
-        watchdog_timeout=args.watchdog_timeout,
+        watchdog_timeout=args.watchdog_timeout, record=Path(args.record) if args.record else None,
     )
     return _hs_test(cfg, opts, args.json)
 
@@ -270,6 +270,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0, help="sensor-noise seed of the emulator")
     sp.add_argument("--watchdog-timeout", type=float, default=0.1,
                     help="abort when a measurement is this late [s]")
+    sp.add_argument("--record", default=None, metavar="DIR",
+                    help="record every topic of the test to this bag directory")
     sp.set_defaults(func=cmd_hs_test)
 
     sub.add_parser("record", help="record topics to a rosbag2-compatible MCAP bag "

@@ -49,6 +49,16 @@ HS_QOS = QoSProfile(
     depth=1,
     durability=DurabilityPolicy.VOLATILE,
 )
+#: Publishers of the two HS streams keep a deeper history than the loop's readers need:
+#: a reliable writer can only repair what is still in its history, so with depth 1 a reader
+#: that lags by one sample (the recorder, on a loaded machine) silently loses it. The NS and
+#: PS still read with depth 1 (``HS_QOS``): to the loop only the newest sample matters.
+HS_PUBLISHER_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    durability=DurabilityPolicy.VOLATILE,
+)
 #: /diagnostics: reliable with a short queue so that bursts (a trip right after a transition)
 #: are not collapsed; monitoring tools use the default QoS, which matches this.
 DIAGNOSTICS_QOS = QoSProfile(

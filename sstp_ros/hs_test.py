@@ -20,11 +20,13 @@ from pathlib import Path
 
 import yaml
 
+from sstp_ros import contract as c
 from sstp_ros import ros_env
 from sstp_ros.config import ExperimentConfig
 from sstp_ros.processes import NodeProcess, NodeSpec, running_nodes
 
 CALL_TIMEOUT = 15.0  # s, any single service call (discovery on a loaded 2-core machine)
+DRAIN_S = 0.3  # s: let the recorder take the last measurements off the wire
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -43,6 +45,7 @@ class HSTestOptions:
     seed: int = 0
     watchdog_timeout: float = 0.1
     test_id: str = ""
+    record: Path | None = None  # bag directory: every topic of the test, via the recorder node
 
 
 def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
@@ -157,6 +160,25 @@ class LabClient:
         with contextlib.suppress(HSTestError):
             self.transition(Transition.TRANSITION_DEACTIVATE, timeout=2.0)
 
+    def drain(self, seconds: float) -> None:
+        """Keep spinning for a while (lets other nodes take the last messages off the wire)."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def wait_recorded(self, topics: tuple[str, ...], timeout: float = 30.0) -> None:
+        """Block until the recorder subscribes to every topic (their publishers must exist)."""
+        from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
+
+        deadline = time.monotonic() + timeout
+        for topic in topics:
+            while not any(i.node_name == RECORDER
+                          for i in self.node.get_subscriptions_info_by_topic(topic)):
+                if time.monotonic() > deadline:
+                    raise HSTestError(f"recorder did not subscribe to {topic} in {timeout} s")
+                self.drain(0.05)
+        self.drain(DRAIN_S)  # endpoint matching follows discovery by a moment
+
     def start_ns(self) -> None:
         from std_srvs.srv import Trigger
 
@@ -216,15 +238,23 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
         if opts.ps == "emulator":
             ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed}
             specs.append(NodeSpec("ps", [*python, "ps", *ros_args(ps_params)], env))
+        if opts.record:
+            specs.append(NodeSpec("recorder", [*python, "recorder", "-o", str(opts.record)], env))
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
             client = LabClient()
             try:
                 client.prepare_ps()
+                if opts.record:
+                    client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
                 client.start_ns()
                 result = client.wait_result(result_file, procs, limit)
             except HSTestError as exc:
                 result = {"ok": False, "reason": str(exc)}
             finally:
                 client.deactivate_ps()
+                if opts.record:
+                    client.drain(DRAIN_S)
                 client.close()
+    if opts.record:  # closed by the recorder on SIGINT when running_nodes stopped it
+        result["bag"] = str(opts.record)
     return result

@@ -92,7 +92,7 @@ class _Driver:
         self.client, self.writer = client, writer
         self.received: Measurements = {}
         node = client.node
-        self.pub = node.create_publisher(c.COMMAND_TYPE, c.COMMAND_TOPIC, c.HS_QOS)
+        self.pub = node.create_publisher(c.COMMAND_TYPE, c.COMMAND_TOPIC, c.HS_PUBLISHER_QOS)
         self.sub = node.create_subscription(c.MEASUREMENT_TYPE, c.MEASUREMENT_TOPIC,
                                             self._on_measurement, c.HS_QOS, raw=True)
         if writer is not None:
@@ -101,7 +101,7 @@ class _Driver:
             for topic, msgtype in ((c.COMMAND_TOPIC, c.COMMAND_TYPE),
                                    (c.MEASUREMENT_TOPIC, c.MEASUREMENT_TYPE)):
                 writer.add_topic(topic, f"sensor_msgs/msg/{msgtype.__name__}",
-                                 offered_qos=[offered_qos_dict(c.HS_QOS)])
+                                 offered_qos=[offered_qos_dict(c.HS_PUBLISHER_QOS)])
 
     def _on_measurement(self, data: bytes, info: dict) -> None:
         ns, du, r = _arrays(_decode(data))

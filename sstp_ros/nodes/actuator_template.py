@@ -131,7 +131,9 @@ class ActuatorNode(LifecycleNode):
         self.stroke, self.vmax, self.fmax, self.ns_timeout, self.max_age = (
             float(p(n).value) for n in ("stroke", "velocity_limit", "force_limit",
                                         "ns_timeout", "max_command_age"))
-        self.pub = self.create_publisher(c.MEASUREMENT_TYPE, c.MEASUREMENT_TOPIC, c.HS_QOS)
+        self.pub = self.create_publisher(
+            c.MEASUREMENT_TYPE, c.MEASUREMENT_TOPIC, c.HS_PUBLISHER_QOS
+        )
         self.sub = self.create_subscription(c.COMMAND_TYPE, c.COMMAND_TOPIC, self.on_command,
                                             c.HS_QOS)
         return self.enter("inactive", SUCCESS)

@@ -150,7 +150,9 @@ class PSNode(LifecycleNode):
         self._ns_timeout_ns = round(float(p("ns_timeout").value) * c.NS_PER_S)
         self._max_age_ns = round(float(p("max_command_age").value) * c.NS_PER_S)
         self._buf = c.JointStateBuffer(ids, effort=True)
-        self._pub = self.create_publisher(c.MEASUREMENT_TYPE, c.MEASUREMENT_TOPIC, c.HS_QOS)
+        self._pub = self.create_publisher(
+            c.MEASUREMENT_TYPE, c.MEASUREMENT_TOPIC, c.HS_PUBLISHER_QOS
+        )
         self._sub = self.create_subscription(
             c.COMMAND_TYPE, c.COMMAND_TOPIC, self._on_command, c.HS_QOS
         )
