@@ -140,6 +140,22 @@ class NoiseConfig(StrictModel):
     force_std: NonNegativeFloat = 0.0
 
 
+class CompensationConfig(StrictModel):
+    """Actuator delay compensation on the NS->PS command path (off by default).
+
+    polynomial: the command is the target extrapolated ``delay`` ahead by a degree-``order``
+    least-squares polynomial through the last ``window`` targets; ats: adaptive time-series
+    compensator (Chae et al. 2013), coefficients fitted to the measured displacement over the
+    last ``ats_window`` steps, starting from ``delay``. See docs/performance.md.
+    """
+
+    method: Literal["none", "polynomial", "ats"] = "none"
+    delay: NonNegativeFloat = 0.0  # s, estimated actuator delay (initial estimate for ats)
+    order: Annotated[int, Field(ge=1, le=4)] = 2
+    window: Annotated[int, Field(ge=2)] = 8
+    ats_window: Annotated[int, Field(ge=10)] = 200  # steps of history in the ats fit
+
+
 class BoundsConfig(StrictModel):
     vp: Interval = [0.177, 0.607]
     tp: Interval = [0.957, 3.098]
@@ -160,6 +176,7 @@ class ExperimentConfig(StrictModel):
     simulation: SimulationConfig = SimulationConfig()
     actuator: ActuatorConfig = ActuatorConfig()
     noise: NoiseConfig = NoiseConfig()
+    compensation: CompensationConfig = CompensationConfig()
     bounds: BoundsConfig = BoundsConfig()
 
     @model_validator(mode="after")

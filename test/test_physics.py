@@ -197,3 +197,82 @@ def test_force_limit_trips_and_holds(cfg):
             ps.respond(np.array([k * 1e-4]))
     with pytest.raises(ActuatorFault, match="holding"):
         ps.respond(np.array([0.0]))
+
+
+def _pulse_acceleration_numpy(p, t):
+    """The closed form written out with numpy (independent of the compiled kernel)."""
+    tau = t[None, :] - p.t0[:, None]
+    tp, vp, d, g = p.tp[:, None], p.vp[:, None], p.d[:, None], p.gamma_p
+    arg1, arg2 = 2 * np.pi * tau / tp + p.nu, 2 * np.pi * tau / (g * tp)
+    pp = 0.5 * vp * np.cos(arg1) - d / (g * tp)
+    dp = -0.5 * vp * (2 * np.pi / tp) * np.sin(arg1)
+    q, dq = 1 + np.cos(arg2), -(2 * np.pi / (g * tp)) * np.sin(arg2)
+    return np.where(np.abs(tau) <= g * tp / 2, dp * q + pp * dq, 0.0)
+
+
+def test_pulse_kernel_matches_closed_form():
+    p = Pulse.of([0.2, 0.44, 0.6], [1.0, 2.2, 3.0])
+    t = np.arange(0, 9, 0.001)
+    np.testing.assert_allclose(p.acceleration(t), _pulse_acceleration_numpy(p, t),
+                               rtol=1e-12, atol=1e-12)
+
+
+def test_lazy_ground_motion_equals_full_grid(cfg):
+    from sstp_ros.physics.ground_motion import StepMotion
+    from sstp_ros.physics.simulate import ground_acceleration, ground_motion
+
+    vp, tp = np.array([0.2, 0.6]), np.array([1.0, 3.0])
+    full = ground_acceleration(cfg, vp, tp)
+    lazy = ground_motion(cfg, vp, tp)
+    assert full.shape == lazy.shape == (2, 20001)
+    got = np.stack([lazy.at(k) for k in range(lazy.n_steps + 1)], axis=1)
+    np.testing.assert_array_equal(got, full)
+    assert lazy.last_nonzero_step < 8000  # 2.41 * 3.0 s: nothing evaluated after the pulse
+    arr = StepMotion.from_array(full, cfg.simulation.dt)
+    np.testing.assert_array_equal(np.stack([arr.at(k) for k in range(20001)], axis=1), full)
+
+
+def test_substructure_from_array_equals_lazy(cfg):
+    from sstp_ros.physics.emulator import EmulatedPS
+    from sstp_ros.physics.simulate import ground_acceleration, run_hybrid
+    from sstp_ros.physics.substructure import NumericalSubstructure
+
+    short = cfg.model_copy(update={"simulation": cfg.simulation.model_copy(
+        update={"duration": 3.0})})
+    ag = ground_acceleration(short, 0.44, 2.2)
+    ns = NumericalSubstructure(Structure.from_config(short), "central_difference",
+                               short.simulation.dt, ag)
+    from_array = run_hybrid(ns, EmulatedPS.from_config(short, ideal=True)).responses
+    lazy = simulate(short, 0.44, 2.2, "hs").responses
+    assert all(from_array[k][0] == lazy[k][0] for k in lazy)
+
+
+def test_monte_carlo_batch_equals_scalar_bit_for_bit(cfg):
+    """The Monte Carlo benchmark's batch path (HS and CS) against one-by-one runs."""
+    rng = np.random.default_rng(3)
+    n = 600  # above the parallel-kernel threshold, in case SSTP_NUMBA_PARALLEL=1
+    vp, tp = rng.uniform(*cfg.bounds.vp, n), rng.uniform(*cfg.bounds.tp, n)
+    short = cfg.model_copy(update={"simulation": cfg.simulation.model_copy(
+        update={"duration": 4.0})})
+    for model in ("hs", "cs"):
+        batch = simulate(short, vp, tp, model).responses
+        for i in (0, 17, n - 1):
+            one = simulate(short, vp[i], tp[i], model).responses
+            for key in one:
+                assert batch[key][i] == one[key][0]
+
+
+def test_parallel_kernel_gives_the_same_bits():
+    from sstp_ros.physics import restoring
+
+    cfg = load_experiment()
+    m = build_restoring([cfg.specimen[0].hs_model])
+    rng = np.random.default_rng(0)
+    n = 1000
+    du0 = rng.normal(0, 0.01, (n, 1))
+    args = (du0, du0 + rng.normal(0, 1e-3, (n, 1)), rng.normal(0, 5e3, (n, 1)),
+            np.abs(du0) + 1e-3, np.zeros((n, 1)), m.A, m.beta, m.gamma, m.n, m._du1,
+            m._width, m._slope, m._max_h)
+    for a, b in zip(restoring._bouc_wen_advance(*args),
+                    restoring._bouc_wen_advance_parallel(*args), strict=True):
+        np.testing.assert_array_equal(a, b)

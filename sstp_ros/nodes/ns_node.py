@@ -6,15 +6,21 @@ measured stream), so HS over DDS and HS offline are the same computation:
 ``next_command()`` is published on /hs/command, the measurement with the same stamp closes
 the step with ``close_step(force)``.
 
-The test runs on a dedicated loop thread (the executor thread only delivers measurements and
-serves services), with absolute deadlines ``t0 + i * dt * time_scale`` so lateness never
-accumulates into drift; ``time_scale = 0`` is lock-step (the next command leaves as soon as the
-measurement is in). A step is always closed with *its own* measurement (matched by stamp):
-if it arrives after the next step's deadline the step is counted late, never skipped. The
-PS's first answer carries one-off warm-up (first callback, lazy set-up), so the schedule is
-anchored at its arrival and the watchdog armed from step 2 on. The
-watchdog aborts when the pending command stays unanswered for ``watchdog_timeout``; on abort
-the node stops publishing, so the PS holds (its NS-lost rule).
+The test is stepped in the measurement callback of a small HS node (``ns_integrator_hs``:
+the command publisher and measurement subscription only, on its own executor thread), so a
+step is: measurement in -> close the step -> target -> delay compensator -> command ->
+(real time: sleep to the absolute deadline ``t0 + i * dt * time_scale``, busy-wait its last
+0.3 ms) -> publish; no thread hand-off. ``time_scale = 0`` is lock-step (the next command
+leaves as soon as the measurement is in). A step is always closed with *its own* measurement
+(matched by stamp): if it arrives after the next step's deadline the step is counted late,
+never skipped. The PS's first answer carries one-off warm-up (first callback, lazy set-up),
+so the schedule is anchored at its arrival and the watchdog armed from step 2 on. The
+watchdog (a 20 ms timer) aborts when the pending command stays unanswered for
+``watchdog_timeout``; on abort the node stops publishing, so the PS holds (its NS-lost rule).
+The experiment's ``compensation`` section configures the delay compensator; the final
+summary (``/diagnostics`` and ``result_file``) carries the RTHS tracking criteria J1-J3 of
+target vs measured displacement. ``SSTP_RT_CPU`` / ``SSTP_RT_FIFO`` (see
+:mod:`sstp_ros.nodes.realtime`) pin the process and ask for SCHED_FIFO.
 
 Parameters: ``config`` (experiment YAML, "" = default), ``vp``, ``tp``, ``test_id``,
 ``time_scale``, ``watchdog_timeout`` [s], ``match_timeout`` [s] (wait for the PS endpoints and
@@ -26,8 +32,10 @@ Services: ``~/start``, ``~/abort`` (std_srvs/Trigger). Status on /diagnostics.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import json
+import os
 import sys
 import threading
 import time
@@ -41,10 +49,13 @@ from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
 from sstp_ros.config import AT2Config, ExperimentConfig, load_experiment
+from sstp_ros.nodes import realtime
+from sstp_ros.physics.compensation import make_compensator
 from sstp_ros.physics.responses import ResponseTracker
-from sstp_ros.physics.simulate import ground_acceleration
+from sstp_ros.physics.simulate import ground_motion
 from sstp_ros.physics.structure import Structure
 from sstp_ros.physics.substructure import NumericalSubstructure
+from sstp_ros.physics.tracking import TrackingRecorder
 
 NS_NODE_NAME = "ns_integrator"
 STATUS_NAME = f"{NS_NODE_NAME}: test"
@@ -64,7 +75,7 @@ def check_test_inputs(cfg: ExperimentConfig, vp: float | None, tp: float | None)
 
 def build_substructure(cfg: ExperimentConfig, vp: float | None, tp: float | None):
     """The NS of one test, exactly as ``simulate`` builds it."""
-    ag = ground_acceleration(cfg, vp, tp)
+    ag = ground_motion(cfg, vp, tp)
     return NumericalSubstructure(
         Structure.from_config(cfg), cfg.simulation.integrator, cfg.simulation.dt, ag
     )
@@ -78,14 +89,18 @@ def _ms_percentiles(values_ns: np.ndarray) -> tuple[float | None, float | None]:
 
 
 class _Run:
-    """Bookkeeping of one test (owned by the loop thread; read by diagnostics)."""
+    """Bookkeeping of one test (stepped by one thread at a time; read by diagnostics)."""
 
     def __init__(self, test_id: str, vp, tp, time_scale: float, cfg: ExperimentConfig) -> None:
         self.test_id, self.vp, self.tp, self.time_scale = test_id, vp, tp, time_scale
         self.dt_ns = check_test_inputs(cfg, vp, tp)
         self.ns = build_substructure(cfg, vp, tp)
         self.ids = [e.name for e in cfg.specimen]
-        self.tracker = ResponseTracker(1, len(self.ids))
+        m = len(self.ids)
+        self.tracker = ResponseTracker(1, m)
+        self.comp = make_compensator(cfg.compensation, cfg.simulation.dt, (1, m))
+        self.tracking = TrackingRecorder(self.ns.n_steps, m, cfg.simulation.dt)
+        self._criteria: dict[str, float] | None = None
         self.buf = c.JointStateBuffer(self.ids)
         n = self.ns.n_steps
         self.latency_ns = np.zeros(n, dtype=np.int64)
@@ -93,10 +108,44 @@ class _Run:
         self.state, self.reason = "running", ""
         self.step = self.late = 0
         self.t_start_ns = self.t_end_ns = 0
+        self.t0 = 0  # schedule anchor [monotonic ns]
+        self.period_ns = round(self.dt_ns * time_scale)
+        self.t_send = 0  # when the pending command left
+        self.t_last = 0  # when the last measurement arrived
+        self.in_callback = False  # lock-step: the measurement callback steps the test
+        self.target: np.ndarray | None = None  # integrator's target of the pending step
         self.abort_info: dict[str, float] = {}
+        self.rt_notes: list[str] = list(realtime.NOTES)
+        self.rt = dict(realtime.APPLIED)
+
+    def prepare(self) -> None:
+        """Next command into the message buffer: target -> compensator -> command."""
+        self.target = self.ns.next_command()
+        self.buf.position[:] = self.comp.command(self.target)[0]
+        self.buf.set_stamp(c.step_stamp(self.step + 1, self.dt_ns))
+
+    def close(self, du: np.ndarray, r: np.ndarray, t_arrival: int) -> None:
+        """Close the pending step with its measurement."""
+        i = self.step
+        self.t_last = t_arrival
+        self.latency_ns[i] = t_arrival - self.t_send
+        if i == 0:  # the real-time clock starts once the PS has warmed up (module doc)
+            self.t0 = t_arrival - self.period_ns
+        elif self.period_ns and t_arrival > self.t0 + (i + 1) * self.period_ns:
+            self.late += 1
+        self.comp.observe(self.buf.position, du)
+        self.tracking.update(self.target, du)
+        self.tracker.update(du, r)
+        self.ns.close_step(r)
+        self.step = i + 1
+
+    def criteria(self) -> dict[str, float]:
+        if self._criteria is None:
+            self._criteria = self.tracking.criteria()
+        return self._criteria
 
     def summary(self) -> dict[str, object]:
-        """State, counters and timing figures; the responses once the test is done."""
+        """State, counters and timing figures; responses and tracking once the test is over."""
         k = self.step
         end = self.t_end_ns or time.monotonic_ns()
         wall = (end - self.t_start_ns) * 1e-9 if self.t_start_ns else 0.0
@@ -110,15 +159,31 @@ class _Run:
             "jitter_p50_ms": jit50, "jitter_p99_ms": jit99,
             "latency_p50_ms": lat50, "latency_p99_ms": lat99,
             "steps_per_s": k / wall if wall > 0 else 0.0, "wall_s": wall,
+            "compensation": self.comp.method,
         }
         if self.state == "done":
             out.update({key: float(v[0]) for key, v in self.tracker.summary().items()})
+        if self.state != "running":
+            out.update(self.criteria())
+            out.update(self.comp.summary())
+            if self.rt_notes:
+                out["rt_notes"] = "; ".join(self.rt_notes)
+            out.update({f"rt_{k}": v for k, v in self.rt.items()})
         out.update(self.abort_info)
         return out
 
 
 class NSNode(Node):
-    """The ``ns_integrator`` node; one test at a time, started and aborted by service."""
+    """The ``ns_integrator`` node; one test at a time, started and aborted by service.
+
+    The test runs entirely in the measurement callback (on the HS node's own executor
+    thread): measurement in -> close the step -> prepare the next command -> (real time: sleep
+    to its absolute deadline, busy-wait the last 0.3 ms) -> publish. No thread hand-off on the
+    step path (a hand-off costs a GIL round trip, ~1 ms here). A start thread only waits for
+    the PS and sends step 1; a 20 ms timer on the main node is the watchdog.
+    """
+
+    SPIN_NS = 300_000  # busy-wait the last 0.3 ms before a deadline (sleep wakes up late)
 
     def __init__(self, **kwargs) -> None:
         super().__init__(NS_NODE_NAME, **kwargs)
@@ -128,8 +193,14 @@ class NSNode(Node):
             ("diagnostics_period", 0.5),
         ):
             self.declare_parameter(name, default)
-        self._pub = self.create_publisher(c.COMMAND_TYPE, c.COMMAND_TOPIC, c.HS_QOS)
-        self._sub = self.create_subscription(
+        # the HS data path lives on its own small node (no parameter services, one
+        # subscription) spun by its own executor thread: each measurement wakes a wait set of
+        # one entity, not the dozen services/timers of this node
+        self.hs_node = rclpy.create_node(f"{NS_NODE_NAME}_hs", context=self.context,
+                                         start_parameter_services=False)
+        self._pub = self.hs_node.create_publisher(c.COMMAND_TYPE, c.COMMAND_TOPIC,
+                                                  c.HS_PUBLISHER_QOS)
+        self._sub = self.hs_node.create_subscription(
             c.MEASUREMENT_TYPE, c.MEASUREMENT_TOPIC, self._on_measurement, c.HS_QOS
         )
         self._diag_pub = self.create_publisher(
@@ -143,31 +214,77 @@ class NSNode(Node):
         period = float(self.get_parameter("diagnostics_period").value)
         if period > 0:
             self.create_timer(period, self.report)
+        self.create_timer(0.02, self._check_watchdog)
 
         self._run: _Run | None = None
         self._thread: threading.Thread | None = None
-        self._arrived = threading.Event()
+        self._lock = threading.Lock()  # finishing a run happens once
         self._pending_ns = -1  # stamp of the unanswered command, -1 = none
-        self._meas: tuple[np.ndarray, np.ndarray, int] | None = None
-        self._stop_reason = ""  # set by abort / PS trip (executor thread), read by the loop
+        self._stop_reason = ""  # set by abort / PS trip / watchdog, read by the stepping side
+        self._watchdog_ns = 0
+        self._first_timeout_ns = 0
 
     # --- executor thread ----------------------------------------------------------------------
     def _on_measurement(self, msg: c.JointState) -> None:
-        """Hand the measurement of the pending step (and only that one) to the loop."""
+        """Close the pending step (and only that one) with its measurement."""
         stamp = msg.header.stamp
         if stamp.sec * c.NS_PER_S + stamp.nanosec != self._pending_ns:
             return  # not the pending step (stale, duplicate, or from another test)
         t = time.monotonic_ns()
-        m = len(self._run.ids)
+        run = self._run
+        m = len(run.ids)
         if len(msg.position) != m or len(msg.effort) != m:
             self._stop("malformed measurement: "
                        f"{len(msg.position)} positions, {len(msg.effort)} forces for {m}")
             return
-        du = np.array(msg.position, dtype=np.float64).reshape(1, m)
-        r = np.array(msg.effort, dtype=np.float64).reshape(1, m)
-        self._meas = (du, r, t)
         self._pending_ns = -1
-        self._arrived.set()
+        du = np.frombuffer(msg.position, dtype=np.float64).reshape(1, m)
+        r = np.frombuffer(msg.effort, dtype=np.float64).reshape(1, m)
+        try:
+            run.close(du, r, t)
+            if run.ns.done:
+                run.t_end_ns = time.monotonic_ns()
+                self._finish(run, "")
+                return
+            run.prepare()
+        except Exception as exc:  # integrator bug or bad data: abort, never hang
+            self._stop(f"NS error: {exc!r}")
+            return
+        if run.period_ns:
+            # absolute deadline of this command; sleep, then busy-wait the last SPIN_NS
+            deadline = run.t0 + run.step * run.period_ns
+            wait = deadline - time.monotonic_ns()
+            if wait > self.SPIN_NS:
+                time.sleep((wait - self.SPIN_NS) * 1e-9)
+            while time.monotonic_ns() < deadline:
+                pass
+            if self._stop_reason:
+                return
+            self._send(run)
+            run.jitter_ns[run.step] = run.t_send - deadline
+        else:
+            self._send(run)
+
+    def _send(self, run: _Run) -> None:
+        self._pending_ns = (run.step + 1) * run.dt_ns
+        run.t_send = time.monotonic_ns()
+        self._pub.publish(run.buf.msg)
+
+    def _check_watchdog(self) -> None:
+        """PS lost: the pending command stayed unanswered too long (step 1: match timeout)."""
+        run = self._run
+        if run is None or run.state != "running" or self._pending_ns < 0 or not run.t_send:
+            return
+        now = time.monotonic_ns()
+        limit = self._watchdog_ns if run.step else self._first_timeout_ns
+        if now - run.t_send > limit:
+            run.t_end_ns = now
+            run.abort_info = {"abort_monotonic_s": now * 1e-9,
+                              "unanswered_s": (now - run.t_send) * 1e-9,
+                              "silence_s": (now - (run.t_last or run.t_send)) * 1e-9}
+            what = "watchdog_timeout" if run.step else "match_timeout"
+            self._stop(f"PS lost: no measurement for step {run.step + 1} within "
+                       f"{what} = {limit * 1e-9:g} s")
 
     def _on_diagnostics(self, msg: c.DiagnosticArray) -> None:
         """A PS trip mid-test ends the test at once, naming the PS's reason."""
@@ -181,10 +298,16 @@ class NSNode(Node):
     def _stop(self, reason: str) -> None:
         if not self._stop_reason:
             self._stop_reason = reason
-        self._arrived.set()
+        self._pending_ns = -1
+        run = self._run
+        if run is None:
+            return
+        if run.in_callback:
+            self._finish(run, self._stop_reason)
 
     def _on_start(self, request: Trigger.Request, response: Trigger.Response):
-        if self._thread is not None and self._thread.is_alive():
+        if (self._run is not None and self._run.state == "running") or (
+                self._thread is not None and self._thread.is_alive()):
             response.success, response.message = False, "a test is running"
             return response
         p = self.get_parameter
@@ -199,6 +322,10 @@ class NSNode(Node):
             response.success, response.message = False, f"start refused: {exc}"
             self.get_logger().error(response.message)
             return response
+        watchdog = float(p("watchdog_timeout").value)
+        self._watchdog_ns = round(watchdog * c.NS_PER_S)
+        self._first_timeout_ns = round(max(watchdog, float(p("match_timeout").value))
+                                       * c.NS_PER_S)
         self._stop_reason = ""
         self._pending_ns = -1
         self._run = run
@@ -218,21 +345,29 @@ class NSNode(Node):
 
     # --- loop thread --------------------------------------------------------------------------
     def _loop(self, run: _Run) -> None:
+        """Wait for the PS and send step 1; the measurement callback steps the test from there."""
         self.report()
+        gc.collect()
+        gc.freeze()  # what exists now is never scanned again
         gc.disable()  # a collection pause on the real-time path is a late step
+        reason = None
         try:
-            reason = self._integrate(run)
+            if not self._wait_for_ps(self._first_timeout_ns * 1e-9):
+                reason = self._stop_reason or (
+                    f"no PS on {c.COMMAND_TOPIC} / {c.MEASUREMENT_TOPIC}")
+            else:
+                run.t_start_ns = time.monotonic_ns()
+                run.prepare()
+                run.in_callback = True
+                self._send(run)
+                if self._stop_reason:  # stopped while handing over
+                    self._finish(run, self._stop_reason)
+                return  # the measurement callback steps the test from here
         except Exception as exc:  # integrator bug or bad data: abort, never hang
             reason = f"NS error: {exc!r}"
         finally:
-            gc.enable()
-        run.t_end_ns = run.t_end_ns or time.monotonic_ns()
-        self._pending_ns = -1  # stop accepting; nothing more is published
-        run.state, run.reason = ("aborted", reason) if reason else ("done", "")
-        self._write_result(run)
-        self.report()
-        log = self.get_logger()
-        (log.error if reason else log.info)(f"test {run.test_id!r} {run.state} {reason}")
+            if reason is not None:
+                self._finish(run, reason)
 
     def _wait_for_ps(self, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
@@ -242,58 +377,26 @@ class NSNode(Node):
             time.sleep(0.01)
         return True
 
-    def _integrate(self, run: _Run) -> str:
-        """Run the test; return the abort reason, "" when it completed."""
-        p = self.get_parameter
-        watchdog = float(p("watchdog_timeout").value)
-        first_timeout = max(watchdog, float(p("match_timeout").value))
-        if not self._wait_for_ps(first_timeout):
-            return self._stop_reason or f"no PS on {c.COMMAND_TOPIC} / {c.MEASUREMENT_TOPIC}"
-        ns, buf, dt_ns = run.ns, run.buf, run.dt_ns
-        period_ns = round(dt_ns * run.time_scale)
-        arrived, publish = self._arrived, self._pub.publish
-        t0 = run.t_start_ns = time.monotonic_ns()
-        t_last = t0
-        for i in range(ns.n_steps):
-            buf.position[:] = ns.next_command()[0]
-            buf.set_stamp(c.step_stamp(i + 1, dt_ns))
-            deadline = t0 + i * period_ns
-            if period_ns:
-                wait = deadline - time.monotonic_ns()
-                if wait > 0:
-                    time.sleep(wait * 1e-9)
-            arrived.clear()
-            if self._stop_reason:
-                return self._stop_reason
-            self._pending_ns = (i + 1) * dt_ns
-            t_send = time.monotonic_ns()
-            publish(buf.msg)
-            run.jitter_ns[i] = t_send - deadline
-            # step 1 waits for the PS's warm-up; the watchdog is armed from step 2 on
-            answered = arrived.wait(watchdog if i else first_timeout)
-            if self._stop_reason:
-                return self._stop_reason
-            if not answered:
-                t_abort = time.monotonic_ns()
-                run.t_end_ns = t_abort
-                run.abort_info = {
-                    "abort_monotonic_s": t_abort * 1e-9,
-                    "unanswered_s": (t_abort - t_send) * 1e-9,
-                    "silence_s": (t_abort - t_last) * 1e-9,
-                }
-                return (f"PS lost: no measurement for step {i + 1} within "
-                        f"watchdog_timeout = {watchdog} s")
-            du, r, t_last = self._meas
-            run.latency_ns[i] = t_last - t_send
-            if i == 0:  # the real-time clock starts once the PS has warmed up (see above)
-                t0 = t_last - period_ns
-            elif period_ns and t_last > deadline + period_ns:
-                run.late += 1
-            run.tracker.update(du, r)
-            ns.close_step(r)
-            run.step = i + 1
-        run.t_end_ns = time.monotonic_ns()
-        return ""
+    def _finish(self, run: _Run, reason: str) -> None:
+        """End the test once: state, result file, final report (any thread)."""
+        with self._lock:
+            if run.state != "running":
+                return
+            run.t_end_ns = run.t_end_ns or time.monotonic_ns()
+            self._pending_ns = -1  # stop accepting; nothing more is published
+            reason = reason or ("" if run.ns.done else self._stop_reason or "stopped")
+            run.state, run.reason = ("aborted", reason) if reason else ("done", "")
+        gc.enable()
+        gc.unfreeze()
+        self._write_result(run)
+        self.report()
+        log = self.get_logger()
+        # two call sites: rclpy refuses one call site logging at two severities (it raised
+        # "Logger severity cannot be changed between calls" on the first abort after a success)
+        if reason:
+            log.error(f"test {run.test_id!r} {run.state} {reason}")
+        else:
+            log.info(f"test {run.test_id!r} {run.state}")
 
     def _write_result(self, run: _Run) -> None:
         """The final summary as JSON, atomically (the launcher polls for this file)."""
@@ -316,15 +419,36 @@ class NSNode(Node):
         self._diag_pub.publish(c.diagnostic_array([status], self.get_clock().now().to_msg()))
 
 
+def make_hs_executor():
+    """Executor of a node's HS data path: EventsExecutor (C++ event queue, no wait-set rebuild
+    per message) when SSTP_HS_EXECUTOR=events, else SingleThreadedExecutor. (In these wheels
+    the EventsExecutor never answers services, lifecycle or plain, so never for a main node.)
+    """
+    if os.environ.get("SSTP_HS_EXECUTOR", "single") == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            return EventsExecutor()
+        except ImportError:
+            pass
+    return SingleThreadedExecutor()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the NS node until SIGINT/SIGTERM; prints ``contract.ready_line('ns_integrator')``."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    realtime.apply_from_env()  # before rclpy.init: every thread inherits it
     rclpy.init(args=argv)
     parser = argparse.ArgumentParser(prog="ns_node", description=__doc__.splitlines()[0])
     parser.parse_args(rclpy.utilities.remove_ros_args(argv))
     node = NSNode()
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    hs_executor = make_hs_executor()
+    hs_executor.add_node(node.hs_node)
+    hs_thread = threading.Thread(target=_spin_quietly, args=(hs_executor,), name="ns-hs",
+                                 daemon=True)
+    hs_thread.start()
     print(c.ready_line(NS_NODE_NAME), flush=True)
     try:
         executor.spin()
@@ -335,9 +459,17 @@ def main(argv: list[str] | None = None) -> int:
         if node._thread is not None:  # let a running test write its result and report
             node._thread.join(timeout=2.0)
         executor.shutdown()
+        hs_executor.shutdown()
+        node.hs_node.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _spin_quietly(executor) -> None:
+    """Spin until shutdown (the context going away ends it without a traceback)."""
+    with contextlib.suppress(ExternalShutdownException, RuntimeError):
+        executor.spin()
 
 
 if __name__ == "__main__":

@@ -26,6 +26,10 @@ class ActuatorLimits:
 
     def check_command(self, du_cmd: np.ndarray, du_last: np.ndarray, dt: float) -> str | None:
         """Reason a command must be refused, or None."""
+        # fast path (one pass each; NaN/inf fail these comparisons and get the detailed checks)
+        if (np.abs(du_cmd).max() <= self.stroke
+                and np.abs(du_cmd - du_last).max() / dt <= self.velocity):
+            return None
         if not np.isfinite(du_cmd).all():
             return f"non-finite command {du_cmd.tolist()}"
         if np.abs(du_cmd).max() > self.stroke:
@@ -62,5 +66,8 @@ class ControlPlant:
         if self.delay_steps:
             self._queue.append(du_cmd)
             du_cmd = self._queue.pop(0)
-        self.position = du_cmd + (self.position - du_cmd) * self.decay
+        if self.decay:
+            self.position = du_cmd + (self.position - du_cmd) * self.decay
+        else:  # ideal or pure delay: the command itself (same values, two passes fewer)
+            self.position = du_cmd
         return self.position

@@ -3,6 +3,10 @@
 The pulse is vectorised over samples (Vp, Tp arrays) so Monte Carlo maps and the protocol share
 one definition; its acceleration is the analytic derivative of the velocity, and the D term
 makes the pulse's residual displacement zero.
+
+:class:`StepMotion` is what the integrators consume: a_g on the step grid t_k = k dt, evaluated
+lazily block by block (a 10^4-sample Monte Carlo never holds the (n, steps) grid), time-major
+so one step's accelerations are contiguous.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 G = 9.80665  # m/s^2 per g (AT2 files are in g)
 
@@ -54,15 +59,43 @@ class Pulse:
         q = 1 + np.cos(2 * np.pi * tau / (g * tp))
         return np.where(inside, p * q, 0.0)
 
+    @property
+    def n(self) -> int:
+        return self.vp.size
+
     def acceleration(self, t: np.ndarray) -> np.ndarray:
         """(n, len(t)) ground acceleration [m/s^2], the analytic dv/dt."""
-        tau, tp, inside = self._phase(t)
-        g, vp, d = self.gamma_p, self.vp[:, None], self.d[:, None]
-        arg1, arg2 = 2 * np.pi * tau / tp + self.nu, 2 * np.pi * tau / (g * tp)
-        p = 0.5 * vp * np.cos(arg1) - d / (g * tp)
-        dp = -0.5 * vp * (2 * np.pi / tp) * np.sin(arg1)
-        q, dq = 1 + np.cos(arg2), -(2 * np.pi / (g * tp)) * np.sin(arg2)
-        return np.where(inside, dp * q + p * dq, 0.0)
+        return self.acceleration_tn(t).T
+
+    def acceleration_tn(self, t: np.ndarray) -> np.ndarray:
+        """(len(t), n) ground acceleration, time-major (one row per instant)."""
+        t = np.ascontiguousarray(np.atleast_1d(np.asarray(t, float)))
+        out = np.empty((t.size, self.n))
+        _pulse_acceleration(self.vp, self.tp, self.t0, self.d, self.gamma_p, self.nu, t, out)
+        return out
+
+    def end_time(self) -> float:
+        """Latest instant any of the pulses is non-zero."""
+        return float(np.max(self.t0 + self.gamma_p * self.tp / 2)) if self.n else 0.0
+
+
+@njit(cache=True)
+def _pulse_acceleration(vp, tp, t0, d, g, nu, t, out):
+    """out[k, i] = a_g of pulse i at t[k]: dp q + p dq, zero outside |t - t0| <= g Tp / 2."""
+    two_pi = 2.0 * np.pi
+    for i in range(vp.size):
+        half = g * tp[i] / 2
+        w1, w2 = two_pi / tp[i], two_pi / (g * tp[i])
+        p0 = d[i] / (g * tp[i])
+        for k in range(t.size):
+            tau = t[k] - t0[i]
+            if abs(tau) > half:
+                out[k, i] = 0.0
+                continue
+            arg1, arg2 = w1 * tau + nu, w2 * tau
+            p = 0.5 * vp[i] * np.cos(arg1) - p0
+            dp = -0.5 * vp[i] * w1 * np.sin(arg1)
+            out[k, i] = dp * (1 + np.cos(arg2)) - p * w2 * np.sin(arg2)
 
 
 @dataclass(frozen=True)
@@ -73,9 +106,74 @@ class Accelerogram:
     accel: np.ndarray  # [m/s^2]
     name: str = ""
 
+    n = 1
+
     def acceleration(self, t: np.ndarray) -> np.ndarray:
         times = np.arange(self.accel.size) * self.dt
         return np.interp(np.asarray(t, float), times, self.accel, right=0.0)[None, :]
+
+    def acceleration_tn(self, t: np.ndarray) -> np.ndarray:
+        return self.acceleration(t).T.copy()
+
+    def end_time(self) -> float:
+        return (self.accel.size - 1) * self.dt
+
+
+class _Sampled:
+    """An (n, steps + 1) array given directly (tests, replays) seen as a motion on its grid."""
+
+    def __init__(self, ag: np.ndarray, dt: float):
+        self._ag = np.ascontiguousarray(np.atleast_2d(np.asarray(ag, float)).T)  # time-major
+        self.dt, self.n = dt, self._ag.shape[1]
+
+    def acceleration_tn(self, t: np.ndarray) -> np.ndarray:
+        k = np.rint(np.asarray(t) / self.dt).astype(int)
+        return self._ag[k]
+
+    def end_time(self) -> float:
+        return (self._ag.shape[0] - 1) * self.dt
+
+
+class StepMotion:
+    """a_g(k dt), k = 0..n_steps, for n tests; evaluated lazily in blocks of steps.
+
+    ``at(k)`` is the (n,) acceleration at step k; after the last pulse has ended it is a shared
+    zero vector without any evaluation. ``full()`` is the (n, n_steps + 1) array.
+    """
+
+    def __init__(self, motion, dt: float, n_steps: int, block: int = 256):
+        self.motion, self.dt, self.n_steps, self.block = motion, dt, n_steps, block
+        self.n = motion.n
+        self._k0, self._vals = -1, np.empty((0, self.n))
+        self._zero = np.zeros(self.n)
+        self._k_end = min(n_steps, int(np.floor(motion.end_time() / dt)) + 1)
+
+    @classmethod
+    def from_array(cls, ag: np.ndarray, dt: float) -> StepMotion:
+        ag = np.atleast_2d(ag)
+        return cls(_Sampled(ag, dt), dt, ag.shape[1] - 1)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.n, self.n_steps + 1)
+
+    @property
+    def last_nonzero_step(self) -> int:
+        """a_g is zero for every test after this step (the pulses or the record have ended)."""
+        return self._k_end
+
+    def at(self, k: int) -> np.ndarray:
+        if k > self._k_end:
+            return self._zero
+        i = k - self._k0
+        if not 0 <= i < self._vals.shape[0]:
+            self._k0, i = k, 0
+            stop = min(k + self.block, self.n_steps + 1)
+            self._vals = self.motion.acceleration_tn(np.arange(k, stop) * self.dt)
+        return self._vals[i]
+
+    def full(self) -> np.ndarray:
+        return self.motion.acceleration_tn(np.arange(self.n_steps + 1) * self.dt).T
 
 
 class AT2FormatError(ValueError):

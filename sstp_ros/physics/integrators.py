@@ -28,27 +28,33 @@ class _Explicit:
         self.s = structure
         self.dt = dt
         self._Minv = np.linalg.inv(structure.M)
+        # right-multiplied operands, C-contiguous: u @ K^T on (n, ndof) rows is a plain GEMM
+        self._KT = np.ascontiguousarray(structure.K.T)
+        self._CT = np.ascontiguousarray(structure.C.T)
+        self._B = np.ascontiguousarray(structure.B)
+        self._MinvT = np.ascontiguousarray(self._Minv.T)
 
     def start(self, n: int, force0: np.ndarray) -> NSState:
         """At rest with zero PS force; a0 from equilibrium with the ground force at t = 0."""
         z = np.zeros((n, self.s.n_dof))
-        return NSState(z, z.copy(), force0 @ self._Minv.T)
+        return NSState(z, z.copy(), force0 @ self._MinvT)
 
 
 class CentralDifference(_Explicit):
     def __init__(self, structure: Structure, dt: float):
         super().__init__(structure, dt)
-        self._Meff_inv = np.linalg.inv(structure.M + 0.5 * dt * structure.C)
+        meff = structure.M + 0.5 * dt * structure.C
+        self._Meff_invT = np.ascontiguousarray(np.linalg.inv(meff).T)
 
     def predict(self, st: NSState) -> np.ndarray:
         return st.u + self.dt * st.v + 0.5 * self.dt**2 * st.a
 
     def correct(self, st: NSState, u1: np.ndarray, r1: np.ndarray, f1: np.ndarray) -> NSState:
         """Close the step with the measured PS force r1 (n, m) and external force f1 (n, ndof)."""
-        s, h = self.s, 0.5 * self.dt
+        h = 0.5 * self.dt
         v_pred = st.v + h * st.a
-        rhs = f1 - u1 @ s.K.T - r1 @ s.B - v_pred @ s.C.T
-        a1 = rhs @ self._Meff_inv.T
+        rhs = f1 - u1 @ self._KT - r1 @ self._B - v_pred @ self._CT
+        a1 = rhs @ self._Meff_invT
         return NSState(u1, v_pred + h * a1, a1)
 
 
@@ -58,14 +64,14 @@ class ChenRicles(_Explicit):
         s = structure
         lhs = 4 * s.M + 2 * dt * s.C + dt**2 * s.linear_stiffness
         self._alpha = 4 * np.linalg.solve(lhs, s.M)  # alpha1 = alpha2
+        self._alphaT = np.ascontiguousarray(self._alpha.T)
 
     def predict(self, st: NSState) -> np.ndarray:
-        return st.u + self.dt * st.v + self.dt**2 * (st.a @ self._alpha.T)
+        return st.u + self.dt * st.v + self.dt**2 * (st.a @ self._alphaT)
 
     def correct(self, st: NSState, u1: np.ndarray, r1: np.ndarray, f1: np.ndarray) -> NSState:
-        s = self.s
-        v1 = st.v + self.dt * (st.a @ self._alpha.T)
-        a1 = (f1 - u1 @ s.K.T - r1 @ s.B - v1 @ s.C.T) @ self._Minv.T
+        v1 = st.v + self.dt * (st.a @ self._alphaT)
+        a1 = (f1 - u1 @ self._KT - r1 @ self._B - v1 @ self._CT) @ self._MinvT
         return NSState(u1, v1, a1)
 
 

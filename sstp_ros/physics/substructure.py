@@ -8,25 +8,39 @@ from __future__ import annotations
 
 import numpy as np
 
+from sstp_ros.physics.ground_motion import StepMotion
 from sstp_ros.physics.integrators import make_integrator
 from sstp_ros.physics.structure import Structure
 
 
 class NumericalSubstructure:
-    """n independent tests of one structure under ground accelerations ag (n, n_steps + 1)."""
+    """n independent tests of one structure under ground accelerations ag.
 
-    def __init__(self, structure: Structure, integrator: str, dt: float, ag: np.ndarray):
+    ``ag`` is a :class:`StepMotion` (lazy, what ``simulate`` and the NS node pass) or an
+    (n, n_steps + 1) array on the step grid.
+    """
+
+    def __init__(self, structure: Structure, integrator: str, dt: float,
+                 ag: StepMotion | np.ndarray):
         self.structure = structure
         self.dt = dt
         self.integrator = make_integrator(integrator, structure, dt)
-        # external force -M iota a_g for every step, (n, n_steps + 1, ndof)
-        self._force = -np.asarray(ag)[:, :, None] * (structure.M @ structure.iota)[None, None, :]
-        self.n_steps = self._force.shape[1] - 1
+        self.ag = ag if isinstance(ag, StepMotion) else StepMotion.from_array(ag, dt)
+        self.n_steps = self.ag.n_steps
+        self._m_iota = -(structure.M @ structure.iota)  # external force = a_g * this
+        self._BT = np.ascontiguousarray(structure.B.T)
+        self._zero_force = np.zeros((self.ag.n, structure.n_dof))
         self.reset()
+
+    def force(self, k: int) -> np.ndarray:
+        """External force -M iota a_g at step k, (n, ndof); shared zeros once a_g has ended."""
+        if k > self.ag.last_nonzero_step:
+            return self._zero_force
+        return self.ag.at(k)[:, None] * self._m_iota
 
     def reset(self) -> None:
         self.k = 0
-        self.state = self.integrator.start(self._force.shape[0], self._force[:, 0])
+        self.state = self.integrator.start(self.ag.n, self.force(0))
         self._u_next: np.ndarray | None = None
 
     @property
@@ -42,7 +56,7 @@ class NumericalSubstructure:
         if self.done:
             raise RuntimeError("test finished: no further command")
         self._u_next = self.integrator.predict(self.state)
-        return self._u_next @ self.structure.B.T
+        return self._u_next @ self._BT
 
     def close_step(self, force: np.ndarray) -> None:
         """Close step k + 1 with the measured PS force (n, m) answering next_command()."""
@@ -50,6 +64,6 @@ class NumericalSubstructure:
             raise RuntimeError("close_step() without a pending command")
         self.k += 1
         self.state = self.integrator.correct(
-            self.state, self._u_next, np.asarray(force, float), self._force[:, self.k]
+            self.state, self._u_next, np.asarray(force, float), self.force(self.k)
         )
         self._u_next = None

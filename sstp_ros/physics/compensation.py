@@ -1,0 +1,148 @@
+"""Actuator delay compensation on the NS->PS command path, ROS-free.
+
+A servo-hydraulic actuator reaches a command some 10-30 ms late; in hybrid simulation the
+measured force then belongs to an older displacement, which feeds energy into the test
+(negative damping). A compensator sends, instead of the integrator's target x_t(k), a command
+predicted to make the actuator *arrive* at x_t(k) in time:
+
+- ``PolynomialCompensator``: x_t extrapolated ``delay`` ahead by a least-squares polynomial of
+  degree ``order`` through the last ``window`` targets (``window = order + 1`` is Lagrange
+  extrapolation); a fixed FIR filter on the target stream.
+- ``ATSCompensator``: adaptive time series (Chae, Kazemibidokhti & Ricles 2013):
+  u = a0 x_t + a1 x_t' + a2 x_t'', with (a0, a1) re-fitted by least squares to the measured
+  displacement (u ~ a0 x_m + a1 x_m' over the last ``ats_window`` steps: the plant's inverse)
+  and a2 = a1^2 / 2 (the Taylor term of a pure delay a1; x_m'' is too noisy to fit). It starts
+  from (1, delay) and tracks a delay that differs from the estimate or drifts.
+
+Both work on (n, m) batches (n tests, m actuators) so the offline simulator and the NS node
+use the same objects.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sstp_ros.config import CompensationConfig
+
+
+def extrapolation_weights(lead: float, order: int, window: int) -> np.ndarray:
+    """w such that sum_i w[i] x(k - i) is the degree-`order` LS fit of x(k-window+1..k)
+    evaluated at k + lead (lead in steps)."""
+    window = max(window, order + 1)
+    s = -np.arange(window, dtype=float)
+    V = s[:, None] ** np.arange(order + 1)[None, :]
+    e = float(lead) ** np.arange(order + 1)
+    return e @ np.linalg.pinv(V)
+
+
+class NoCompensation:
+    method = "none"
+
+    def __init__(self, shape: tuple[int, int] = (1, 1)) -> None:
+        self.shape = shape
+
+    def reset(self) -> None:
+        pass
+
+    def command(self, target: np.ndarray) -> np.ndarray:
+        return target
+
+    def observe(self, command: np.ndarray, measured: np.ndarray) -> None:
+        pass
+
+    def summary(self) -> dict[str, float]:
+        return {}
+
+
+class PolynomialCompensator(NoCompensation):
+    method = "polynomial"
+
+    def __init__(self, delay: float, dt: float, shape: tuple[int, int], order: int = 2,
+                 window: int = 8) -> None:
+        super().__init__(shape)
+        self.delay, self.dt = delay, dt
+        self.weights = extrapolation_weights(delay / dt, order, window)
+        self.reset()
+
+    def reset(self) -> None:
+        # the test starts at rest: the past targets were zero
+        self._hist = np.zeros((self.weights.size, *self.shape))
+
+    def command(self, target: np.ndarray) -> np.ndarray:
+        h = self._hist
+        h[1:] = h[:-1]
+        h[0] = np.reshape(target, self.shape)
+        return np.tensordot(self.weights, h, axes=1).reshape(np.shape(target))
+
+    def summary(self) -> dict[str, float]:
+        return {"compensation_delay_ms": 1e3 * self.delay}
+
+
+class ATSCompensator(NoCompensation):
+    method = "ats"
+    REFIT_EVERY = 10  # steps between least-squares updates
+
+    def __init__(self, delay: float, dt: float, shape: tuple[int, int], window: int = 200,
+                 a1_max: float = 0.2) -> None:
+        super().__init__(shape)
+        self.delay0, self.dt, self.window, self.a1_max = delay, dt, window, a1_max
+        self.reset()
+
+    def reset(self) -> None:
+        n, m = self.shape
+        self.a0 = np.ones((n, m))
+        self.a1 = np.full((n, m), float(self.delay0))
+        self._targets = np.zeros((3, n, m))  # x_t(k), x_t(k-1), x_t(k-2)
+        self._u = np.zeros((self.window + 2, n, m))  # commands and measurements, newest last
+        self._xm = np.zeros((self.window + 2, n, m))
+        self._k = 0
+
+    def command(self, target: np.ndarray) -> np.ndarray:
+        t = self._targets
+        t[1:] = t[:-1]
+        t[0] = np.reshape(target, self.shape)
+        dt = self.dt
+        v = (t[0] - t[1]) / dt
+        a = (t[0] - 2 * t[1] + t[2]) / dt**2
+        u = self.a0 * t[0] + self.a1 * v + 0.5 * self.a1**2 * a
+        return u.reshape(np.shape(target))
+
+    def observe(self, command: np.ndarray, measured: np.ndarray) -> None:
+        self._u[:-1] = self._u[1:]
+        self._xm[:-1] = self._xm[1:]
+        self._u[-1] = np.reshape(command, self.shape)
+        self._xm[-1] = np.reshape(measured, self.shape)
+        self._k += 1
+        if self._k >= self.window + 2 and self._k % self.REFIT_EVERY == 0:
+            self._refit()
+
+    def _refit(self) -> None:
+        """u(k) ~ a0 x_m(k) + a1 x_m'(k), x_m' by central differences, per (test, actuator)."""
+        xm, u = self._xm, self._u
+        x = xm[1:-1]
+        v = (xm[2:] - xm[:-2]) / (2 * self.dt)
+        y = u[1:-1]
+        sxx, sxv, svv = (x * x).sum(0), (x * v).sum(0), (v * v).sum(0)
+        sxy, svy = (x * y).sum(0), (v * y).sum(0)
+        det = sxx * svv - sxv**2
+        # refit only where the window is informative (moving, not collinear)
+        ok = (svv * self.dt**2 > 1e-12 * len(x)) & (det > 1e-6 * sxx * svv)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a0 = (svv * sxy - sxv * svy) / det
+            a1 = (sxx * svy - sxv * sxy) / det
+        ok &= np.isfinite(a0) & np.isfinite(a1)
+        self.a0 = np.where(ok, np.clip(a0, 0.5, 1.5), self.a0)
+        self.a1 = np.where(ok, np.clip(a1, 0.0, self.a1_max), self.a1)
+
+    def summary(self) -> dict[str, float]:
+        return {"compensation_delay_ms": 1e3 * self.delay0,
+                "ats_a0": float(self.a0.mean()), "ats_a1_ms": 1e3 * float(self.a1.mean())}
+
+
+def make_compensator(cfg: CompensationConfig, dt: float, shape: tuple[int, int]):
+    """The configured compensator for an (n, m) batch; NoCompensation when method = 'none'."""
+    if cfg.method == "polynomial":
+        return PolynomialCompensator(cfg.delay, dt, shape, cfg.order, cfg.window)
+    if cfg.method == "ats":
+        return ATSCompensator(cfg.delay, dt, shape, cfg.ats_window)
+    return NoCompensation(shape)
