@@ -51,6 +51,10 @@ class ProtocolConfig(StrictModel):
 
 class HSConfig(StrictModel):
     ideal: bool = False  # False: emulated lab, actuator plant and sensor noise on
+    #: A failed HS test (PS lost or tripped, NS abort) is recorded under ``failed`` in
+    #: campaign.json and the same test id (same point, same noise seed) is run again, up to
+    #: this many times, before the campaign stops.
+    max_retries: Annotated[int, Field(ge=0)] = 2
 
 
 class ReportConfig(StrictModel):
@@ -119,12 +123,20 @@ class Campaign:
         out_dir: Path,
         hs_runner: HSRunner,
         resume: bool = False,
+        retry_on: tuple[type[BaseException], ...] = (),
+        on_failure: Callable[[int, int, str], None] | None = None,
     ):
         self.ccfg, self.ecfg = ccfg, ecfg
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.path = self.out_dir / "campaign.json"
         self.hs_runner = hs_runner
+        #: exceptions of the runner that mean "this HS test failed, run it again"
+        self.retry_on = retry_on
+        #: called (test id, attempt, reason) after a failed attempt, before the retry (e.g.
+        #: bring the PS back); its own exception ends the campaign
+        self.on_failure = on_failure
+        self.failed: list[dict] = []
         p = ccfg.protocol
         self.bounds = np.array([self.ecfg.bounds.vp, self.ecfg.bounds.tp])
         self.sstp = SSTP(
@@ -144,6 +156,7 @@ class Campaign:
         if data["config"] != self.ccfg.model_dump(mode="json"):
             raise ConfigError(f"{self.path}: campaign config differs from the one given")
         self.tests = data["tests"]
+        self.failed = data.get("failed", [])
         self.wall_s = data.get("wall_s", 0.0)
         for t in self.tests:
             self.sstp.tell([t["vp"], t["tp"]], t["delta"])
@@ -155,7 +168,7 @@ class Campaign:
             test_id = len(self.tests)
             vp, tp = float(x[0]), float(x[1])
             seed = noise_seed(self.ccfg.protocol.seed, test_id)
-            result = self.hs_runner(test_id, vp, tp, seed)
+            result, attempts = self._run_with_retries(test_id, vp, tp, seed, start)
             hs = {k: float(result[k]) for k in RESPONSE_NAMES}
             extra = {k: v for k, v in result.items() if k not in RESPONSE_NAMES}
             cs = cs_responses(self.ecfg, vp, tp)
@@ -164,6 +177,7 @@ class Campaign:
             self.tests.append({
                 "id": test_id, "vp": vp, "tp": tp, "seed": seed, "hs": hs, "cs": cs,
                 "delta": delta.tolist(), **extra,
+                **({"attempts": attempts} if attempts > 1 else {}),
             })
             self.wall_s = time.perf_counter() - start
             self.save()
@@ -172,6 +186,32 @@ class Campaign:
         self.wall_s = time.perf_counter() - start
         self.save()
         return self.summary()
+
+    def _run_with_retries(self, test_id: int, vp: float, tp: float, seed: int,
+                          start: float) -> tuple[dict, int]:
+        """One HS test, re-run (same id, point and seed) after a failure in ``retry_on``.
+
+        Every failed attempt is appended to ``failed`` and saved before the retry, so a
+        campaign stopped during a retry still shows why; after ``hs.max_retries`` retries
+        the last failure propagates (the campaign stops, resumable).
+        """
+        max_retries = self.ccfg.hs.max_retries
+        attempt = 1 + sum(1 for f in self.failed if f["id"] == test_id)  # across resumes
+        first = attempt
+        while True:
+            try:
+                return self.hs_runner(test_id, vp, tp, seed), attempt
+            except self.retry_on as exc:
+                reason = str(exc)
+                self.failed.append({"id": test_id, "attempt": attempt, "vp": vp, "tp": tp,
+                                    "seed": seed, "reason": reason})
+                self.wall_s = time.perf_counter() - start
+                self.save()
+                if attempt - first >= max_retries:
+                    raise
+                if self.on_failure is not None:
+                    self.on_failure(test_id, attempt, reason)
+                attempt += 1
 
     def progress_line(self) -> str:
         t = self.tests[-1]
@@ -214,6 +254,7 @@ class Campaign:
                 "X": self.sstp.X.tolist(),
             },
             "tests": self.tests,
+            "failed": self.failed,
             "history": self.sstp.history,
             "stop_reason": self.sstp.stop_reason,
             "maxima": self.maxima() if self.tests else {},

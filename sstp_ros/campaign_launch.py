@@ -4,19 +4,33 @@ Validates the campaign first (nothing starts on bad input), then starts the NS, 
 emulator (unless an external PS is used), the recorder (per-test bags) and the supervisor as
 separate processes on their own ROS_DOMAIN_ID, relays the supervisor's progress lines, and
 stops every process it started, by PID, whatever happens.
+
+It also keeps the PS emulator alive for the supervisor's retries: a PS process that exits
+(crash, SIGKILL) or that the supervisor asks to restart (``<out>/restart_ps``) is started
+again, at most ``MAX_PS_RESTARTS`` times per campaign; the PID file follows the new PID.
 """
 
 from __future__ import annotations
 
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import yaml
 
 from sstp_ros.campaign import load_campaign
 from sstp_ros.hs_test import node_env, ros_args
-from sstp_ros.processes import NodeSpec, running_nodes
+from sstp_ros.processes import (
+    NodeSpec,
+    NodeStartError,
+    running_nodes,
+    start_node,
+    stop_node,
+    write_pid_file,
+)
+
+MAX_PS_RESTARTS = 3
 
 
 def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
@@ -56,10 +70,32 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
     start = time.perf_counter()
+    ps_spec = next((s for s in specs if s.name == "ps"), None)
+    restart_request = out / "restart_ps"
+    restart_request.unlink(missing_ok=True)
     with running_nodes(specs, pid_file=out / "pids.json", log_dir=logs) as procs:
         sup, seen, dead = procs["supervisor"], 0, set()
         say = progress or (lambda line: None)
+        restarts = 0
         while True:
+            ps_proc = procs.get("ps")
+            if (ps_spec is not None and restarts < MAX_PS_RESTARTS and sup.alive()
+                    and (not ps_proc.alive() or restart_request.exists())):
+                restarts += 1
+                why = (f"exited ({ps_proc.popen.returncode})" if not ps_proc.alive()
+                       else "restart requested by the supervisor")
+                stop_node(ps_proc, grace=2.0)
+                restart_request.unlink(missing_ok=True)
+                say(f"ps process {why}: restart {restarts}/{MAX_PS_RESTARTS}")
+                try:
+                    procs["ps"] = start_node(replace(ps_spec, name=f"ps.{restarts}",
+                                                     ready_name="ps"), logs)
+                except NodeStartError as exc:
+                    say(f"ps restart failed: {exc}")
+                else:
+                    write_pid_file(out / "pids.json", procs)
+                restart_request.unlink(missing_ok=True)  # asked while it was starting
+                dead.discard("ps")
             alive = sup.alive()
             lines = sup.log().splitlines()
             for line in lines[seen:]:

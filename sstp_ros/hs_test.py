@@ -157,8 +157,18 @@ class LabClient:
         """Best effort (the PS may be gone or already tripped to inactive)."""
         from lifecycle_msgs.msg import Transition
 
+        # only from ACTIVE: rclpy's lifecycle service raises on a transition the state does
+        # not have (deactivating an inactive PS), and that kills the PS process
         with contextlib.suppress(HSTestError):
-            self.transition(Transition.TRANSITION_DEACTIVATE, timeout=2.0)
+            if self.call(self.get_state, self._get_state_request(), timeout=2.0) \
+                    .current_state.label == "active":
+                self.transition(Transition.TRANSITION_DEACTIVATE, timeout=2.0)
+
+    @staticmethod
+    def _get_state_request():
+        from lifecycle_msgs.srv import GetState
+
+        return GetState.Request()
 
     def drain(self, seconds: float) -> None:
         """Keep spinning for a while (lets other nodes take the last messages off the wire)."""
@@ -219,6 +229,11 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
     ``ok = False`` with the reason and whatever figures the NS reported.
     """
     check_options(cfg, opts)
+    from sstp_ros.config import CompensationConfig
+    from sstp_ros.nodes.realtime import launcher_env
+
+    if opts.ideal:  # nothing to compensate on an ideal actuator
+        cfg = cfg.model_copy(update={"compensation": CompensationConfig()})
     env = node_env()
     n_steps = round(cfg.simulation.duration / cfg.simulation.dt)
     limit = 60.0 + 0.01 * n_steps + cfg.simulation.duration * opts.time_scale
@@ -233,11 +248,13 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             "test_id": opts.test_id or f"hs-{os.getpid()}", "time_scale": float(opts.time_scale),
             "watchdog_timeout": float(opts.watchdog_timeout), "result_file": str(result_file),
         }
-        specs = [NodeSpec("ns", [*python, "ns", *ros_args(ns_params)], env,
+        specs = [NodeSpec("ns", [*python, "ns", *ros_args(ns_params)],
+                          {**env, **launcher_env("ns", opts.time_scale)},
                           ready_name="ns_integrator")]
         if opts.ps == "emulator":
             ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed}
-            specs.append(NodeSpec("ps", [*python, "ps", *ros_args(ps_params)], env))
+            specs.append(NodeSpec("ps", [*python, "ps", *ros_args(ps_params)],
+                                  {**env, **launcher_env("ps", opts.time_scale)}))
         if opts.record:
             specs.append(NodeSpec("recorder", [*python, "recorder", "-o", str(opts.record)], env))
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
@@ -251,7 +268,8 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             except HSTestError as exc:
                 result = {"ok": False, "reason": str(exc)}
             finally:
-                client.deactivate_ps()
+                if "ps" not in procs or procs["ps"].alive():  # a dead PS: no 2 s wait on it
+                    client.deactivate_ps()
                 if opts.record:
                     client.drain(DRAIN_S)
                 client.close()

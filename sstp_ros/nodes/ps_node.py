@@ -21,8 +21,10 @@ report.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -35,6 +37,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
+from sstp_ros.nodes import realtime
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
@@ -121,6 +124,12 @@ class PSNode(LifecycleNode):
         self._sub = None
         self._pub = None
         self._watchdog = None
+        # the HS data path (command in, measurement out) lives on its own small node, spun by
+        # its own executor thread (see main): a command wakes a wait set of one subscription,
+        # not this node's lifecycle/parameter services and timers
+        self.hs_node = rclpy.create_node(f"{c.PS_NODE_NAME}_hs", context=self.context,
+                                         start_parameter_services=False)
+        self._commander_gid: bytes | None = None  # the sole /hs/command publisher seen
 
         self._diag_pub = self.create_publisher(
             c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, c.DIAGNOSTICS_QOS
@@ -150,10 +159,10 @@ class PSNode(LifecycleNode):
         self._ns_timeout_ns = round(float(p("ns_timeout").value) * c.NS_PER_S)
         self._max_age_ns = round(float(p("max_command_age").value) * c.NS_PER_S)
         self._buf = c.JointStateBuffer(ids, effort=True)
-        self._pub = self.create_publisher(
+        self._pub = self.hs_node.create_publisher(
             c.MEASUREMENT_TYPE, c.MEASUREMENT_TOPIC, c.HS_PUBLISHER_QOS
         )
-        self._sub = self.create_subscription(
+        self._sub = self.hs_node.create_subscription(
             c.COMMAND_TYPE, c.COMMAND_TOPIC, self._on_command, c.HS_QOS
         )
         if self._ns_timeout_ns > 0:
@@ -167,6 +176,8 @@ class PSNode(LifecycleNode):
         """Start applying commands; stamps restart, so a new test may begin at step 1."""
         self._last_ns = 0
         self._last_wall_ns = 0
+        self._commander_gid = None
+        self._second_commander()  # learns the commander (its GID) if it is the only one
         self._active = True
         self._set_state("active", "activated")
         return SUCCESS
@@ -239,8 +250,12 @@ class PSNode(LifecycleNode):
         self.report(c.ERROR, f"tripped: {reason}")
 
     def _check_ns_alive(self) -> None:
-        """NS lost: commands stopped mid-test. Hold and report once; the node stays up."""
-        if not self._active or not self._last_wall_ns:
+        """NS lost: commands stopped mid-test. Hold and report once; the node stays up.
+
+        Also refuses a second commander: more than one publisher on /hs/command while ACTIVE
+        trips the PS, naming the publisher(s) that are not the one it first saw.
+        """
+        if not self._active or self._second_commander() or not self._last_wall_ns:
             return
         silent_ns = time.monotonic_ns() - self._last_wall_ns
         if silent_ns > self._ns_timeout_ns:
@@ -250,6 +265,22 @@ class PSNode(LifecycleNode):
             self.model.hold()
             self.get_logger().warning(f"holding: {self._reason}")
             self.report(c.WARN, f"holding: {self._reason}")
+
+    def _second_commander(self) -> bool:
+        """Trip when /hs/command has more than one publisher (graph query, GIDs)."""
+        infos = self.get_publishers_info_by_topic(c.COMMAND_TOPIC)
+        gids = [bytes(i.endpoint_gid) for i in infos]
+        if len(infos) <= 1:
+            self._commander_gid = gids[0] if gids else None
+            return False
+        if not self._active:  # at activation: refuse later, in the ACTIVE check
+            return False
+        others = [i for i, g in zip(infos, gids, strict=True) if g != self._commander_gid]
+        names = ", ".join(f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                          for i in (others or infos))
+        self._trip(f"second commander on {c.COMMAND_TOPIC}: {names} "
+                   f"({len(infos)} publishers); refusing to run with two commanders")
+        return True
 
     # --- services and helpers ---------------------------------------------------------------
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -275,8 +306,8 @@ class PSNode(LifecycleNode):
 
     def _teardown(self) -> None:
         for entity, destroy in (
-            (self._sub, self.destroy_subscription),
-            (self._pub, self.destroy_publisher),
+            (self._sub, self.hs_node.destroy_subscription),
+            (self._pub, self.hs_node.destroy_publisher),
             (self._watchdog, self.destroy_timer),
         ):
             if entity is not None:
@@ -315,12 +346,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     EventsExecutor never answers the lifecycle services (/ps/get_state times out).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
+    realtime.apply_from_env()  # SSTP_RT_CPU / SSTP_RT_FIFO, before rclpy.init (all threads)
     rclpy.init(args=argv)
     parser = argparse.ArgumentParser(prog="ps_node", description=__doc__.splitlines()[0])
     parser.parse_args(rclpy.utilities.remove_ros_args(argv))
     node = PSNode()
     executor = SingleThreadedExecutor()
     executor.add_node(node)
+    hs_executor = SingleThreadedExecutor()
+    hs_executor.add_node(node.hs_node)
+    threading.Thread(target=_spin_quietly, args=(hs_executor,), name="ps-hs",
+                     daemon=True).start()
     print(c.ready_line(c.PS_NODE_NAME), flush=True)
     try:
         executor.spin()
@@ -329,9 +365,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         node._safe_state()
         executor.shutdown()
+        hs_executor.shutdown()
+        node.hs_node.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _spin_quietly(executor) -> None:
+    """Spin until shutdown (the context going away ends it without a traceback)."""
+    with contextlib.suppress(ExternalShutdownException, RuntimeError):
+        executor.spin()
 
 
 if __name__ == "__main__":

@@ -5,6 +5,13 @@ re-configures the PS with the test's noise seed, resets and activates it, opens 
 on the recorder, starts the NS, waits for the end, closes the bag, and takes the three
 responses from the *recorded* measurement stream (the log is the evidence, not the NS's word;
 both are kept and must agree). The campaign state is in campaign.json after every test.
+
+A failed HS test (PS lost or tripped, NS abort, bag count mismatch) is recorded under
+``failed`` in campaign.json (its partial bag kept as ``bags/test_NNN.failed-K``) and run again
+with the same id, point and noise seed, up to ``hs.max_retries`` times. Between attempts the
+supervisor brings the PS back: it cannot start processes, so when the PS does not answer it
+asks the launcher (``sstp campaign``, which restarts a PS process that exited, with bounded
+restarts) by writing ``<out>/restart_ps``, then waits for the new PS and configures it.
 """
 
 from __future__ import annotations
@@ -21,13 +28,15 @@ import numpy as np
 from sstp_ros import bag
 from sstp_ros import contract as c
 from sstp_ros.campaign import Campaign, load_campaign
-from sstp_ros.hs_test import HSTestError, LabClient
+from sstp_ros.hs_test import DRAIN_S, HSTestError, LabClient
 from sstp_ros.nodes.ns_node import NS_NODE_NAME
+from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
 from sstp_ros.physics.responses import RESPONSE_NAMES, responses_from_history
 
 NODE_NAME = "supervisor"
-RECORDER = "recorder"
-DRAIN_S = 0.3  # s: let the recorder take the last measurements off the wire before a split
+RESTART_REQUEST = "restart_ps"  # file in the campaign directory the launcher watches
+PS_ASK_RESTART_S = 20.0  # s: a PS silent this long after a failure is restarted on request
+PS_RECOVERY_S = 90.0  # s: how long a lost PS may take to come back (process start, JIT)
 
 
 class SupervisorClient(LabClient):
@@ -71,21 +80,31 @@ class SupervisorClient(LabClient):
         self.set_parameters(c.PS_NODE_NAME, {"seed": int(seed)})
         self.prepare_ps()
 
-    def wait_recorded(self, topics: tuple[str, ...], timeout: float = 30.0) -> None:
-        """Block until the recorder subscribes to every topic (publishers must exist first)."""
-        deadline = time.monotonic() + timeout
-        for topic in topics:
-            while not any(i.node_name == RECORDER
-                          for i in self.node.get_subscriptions_info_by_topic(topic)):
-                if time.monotonic() > deadline:
-                    raise HSTestError(f"recorder did not subscribe to {topic} in {timeout} s")
-                self.drain(0.05)
-        self.drain(DRAIN_S)  # endpoint matching follows discovery by a moment
+    def recover_ps(self, out_dir: Path, timeout: float = PS_RECOVERY_S) -> None:
+        """After a failed test: a PS that answers is deactivated; one that does not is
+        restarted by the launcher (on its exit, or on the request file), then configured so
+        its measurement publisher exists (and the recorder matches it) before the retry."""
+        from lifecycle_msgs.srv import GetState
 
-    def drain(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.02)
+        start = time.monotonic()
+        request = out_dir / RESTART_REQUEST
+        probe = GetState.Request()
+        asked = False
+        while True:
+            try:
+                self.call(self.get_state, probe, timeout=3.0)
+                break
+            except HSTestError:
+                waited = time.monotonic() - start
+                if waited > timeout:
+                    raise HSTestError(f"PS did not come back within {timeout:.0f} s") from None
+                if not asked and waited > PS_ASK_RESTART_S:
+                    # still silent: alive but hung (an exited PS is restarted unasked)
+                    request.write_text(str(time.time()))
+                    asked = True
+        self.prepare_ps()
+        self.deactivate_ps()
+        self.drain(1.0)  # the recorder's subscription matches the new publisher
 
     def publish_status(self, values: dict, level: int = c.OK, message: str = "") -> None:
         status = c.diagnostic_status(f"{NODE_NAME}: campaign", level, message, values)
@@ -126,6 +145,7 @@ class DDSTestRunner:
                 f.unlink()
             bag_dir.rmdir()
         result_file = self._tmp / f"result_{test_id:03d}.json"
+        result_file.unlink(missing_ok=True)  # a retry must not read the failed attempt's result
         client.set_parameters(NS_NODE_NAME, {
             "config": str(self.experiment), "vp": vp, "tp": tp, "test_id": f"test_{test_id:03d}",
             "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,
@@ -140,16 +160,31 @@ class DDSTestRunner:
             client.deactivate_ps()
             client.drain(DRAIN_S)
             client.split(None)
-        if not result.get("ok"):
-            raise HSTestError(f"test {test_id}: {result.get('reason')}")
-        responses, count = recorded_responses(bag_dir)
-        if count != result["steps"]:
-            raise HSTestError(f"test {test_id}: bag holds {count} measurements for "
-                              f"{result['steps']} steps")
+        try:
+            if not result.get("ok"):
+                raise HSTestError(f"test {test_id}: {result.get('reason')}")
+            responses, count = recorded_responses(bag_dir)
+            if count != result["steps"]:
+                raise HSTestError(f"test {test_id}: bag holds {count} measurements for "
+                                  f"{result['steps']} steps")
+        except HSTestError as exc:  # keep the failed attempt's bag as evidence
+            kept = self._keep_failed_bag(bag_dir)
+            raise HSTestError(f"{exc} (partial bag {kept.relative_to(self.out_dir)})"
+                              if kept else str(exc)) from None
         timing = {k: result.get(k) for k in ("steps", "late_steps", "steps_per_s",
                                              "latency_p50_ms", "latency_p99_ms", "wall_s")}
         return {**responses, "bag": str(bag_rel),
                 "ns": {**{k: result[k] for k in RESPONSE_NAMES}, **timing}}
+
+    @staticmethod
+    def _keep_failed_bag(bag_dir: Path) -> Path | None:
+        if not bag_dir.exists():
+            return None
+        k = 1
+        while (kept := bag_dir.with_name(f"{bag_dir.name}.failed-{k}")).exists():
+            k += 1
+        bag_dir.rename(kept)
+        return kept
 
     def _wait(self, path: Path) -> dict:
         deadline = time.monotonic() + self.limit
@@ -190,7 +225,16 @@ def main(argv: list[str] | None = None) -> int:
         n_steps = round(ecfg.simulation.duration / ecfg.simulation.dt)
         runner = DDSTestRunner(client, Path(args.experiment).resolve(), args.out,
                                args.time_scale, args.watchdog_timeout, n_steps)
-        campaign = Campaign(ccfg, ecfg, args.out, runner, resume=args.resume)
+
+        def retry(test_id: int, attempt: int, reason: str) -> None:
+            print(f"supervisor: test {test_id} attempt {attempt} failed: {reason}; retrying",
+                  flush=True)
+            client.publish_status({"state": "retrying", "test_id": test_id,
+                                   "attempt": attempt}, level=c.WARN, message=reason)
+            client.recover_ps(args.out)
+
+        campaign = Campaign(ccfg, ecfg, args.out, runner, resume=args.resume,
+                            retry_on=(HSTestError,), on_failure=retry)
 
         def progress(line: str) -> None:
             print(line, flush=True)

@@ -1,0 +1,158 @@
+"""Fault injection on one HS test over DDS: PS, recorder and NS killed mid-test (SIGKILL).
+
+Nodes run as separate processes on the session's own ROS_DOMAIN_ID with localhost discovery
+(``ros_env_vars``); PIDs come from the launcher's ``--pid-file`` and every process is checked
+gone afterwards. Timing checks are only the issue's functional bounds, taken from the nodes'
+own reports (the NS's abort time, the PS's reported silence) or, for the launcher's exit, the
+kill-to-exit interval of the process under test.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+
+import pytest
+from reliability_util import TP, VP, WAIT, Observer, alive, experiment, sstp, wait_pids
+
+from sstp_ros import bag
+from sstp_ros import contract as c
+from sstp_ros.hs_test import LabClient, ros_args
+from sstp_ros.nodes.ns_node import NS_NODE_NAME, STATUS_NAME
+from sstp_ros.processes import NodeSpec, running_nodes, stop_node
+
+PS_STATUS = f"{c.PS_NODE_NAME}: actuator"
+
+
+def _running_step(obs: Observer, test_id: str | None = None) -> int:
+    steps = [int(v["step"]) for v in obs.values(STATUS_NAME)
+             if v["state"] == "running" and (test_id is None or v["test_id"] == test_id)]
+    return steps[-1] if steps else 0
+
+
+@pytest.mark.ros(limit=150)
+def test_ps_killed_in_real_time_aborts_holds_exits_and_bags_open(ros_env_vars, tmp_path,
+                                                                  rclpy_context):
+    """sstp hs-test --time-scale 1: SIGKILL the PS mid-test.
+
+    The NS detects it within 0.2 s (its own abort report), hs-test exits 1 within 3 s naming
+    the lost PS, the hs-test's own --record bag opens with one measurement per closed step,
+    and a second recorder SIGKILLed afterwards leaves a bag readable to its last chunk that
+    reindexes into a complete bag.
+    """
+    from rosbags.highlevel import AnyReader
+
+    obs = Observer(rclpy_context)
+    clean_bag, killed_bag = tmp_path / "hs_bag", tmp_path / "killed_recorder_bag"
+    rec = NodeSpec("recorder", [sys.executable, "-m", "sstp_ros.cli", "record", "-a", "-o",
+                                str(killed_bag), "--chunk-size", "4096"], ros_env_vars)
+    pid_file = tmp_path / "pids.json"
+    try:
+        with running_nodes([rec], log_dir=tmp_path) as own:
+            proc = sstp(ros_env_vars, "hs-test", "--json", "--pid-file", str(pid_file),
+                        "--vp", str(VP), "--tp", str(TP), "--time-scale", "1",
+                        "--watchdog-timeout", "0.1", "--record", str(clean_bag))
+            try:
+                pids = wait_pids(pid_file, {"ns", "ps"}, proc)
+                obs.spin_until(lambda: _running_step(obs) > 300, "a running real-time test")
+                killed_at = time.monotonic()
+                os.kill(pids["ps"], signal.SIGKILL)
+                proc.wait(timeout=WAIT)
+                exit_s = time.monotonic() - killed_at
+                out, err = proc.communicate(timeout=WAIT)
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+            # the NS held: no command after the abort (its /diagnostics step stops growing)
+            obs.spin_until(lambda: any(v["state"] == "aborted" for v in obs.values(STATUS_NAME)),
+                           "the NS's aborted status")
+            time.sleep(1.5)  # > the recorder's flush period: its chunks are on disk
+            os.killpg(own["recorder"].pid, signal.SIGKILL)
+            own["recorder"].popen.wait(timeout=WAIT)
+    finally:
+        obs.close()
+    import json
+
+    result = json.loads(out.splitlines()[-1])
+    assert proc.returncode == 1, err
+    assert not result["ok"] and "PS lost" in result["reason"], result["reason"]
+    assert "ps process exited (-9)" in result["reason"] and "PS lost" in err
+    assert result["abort_monotonic_s"] - killed_at < 0.2  # NS's own abort time vs the kill
+    assert result["unanswered_s"] < 0.2
+    assert exit_s < 3.0, f"hs-test exited {exit_s:.2f} s after the PS was killed"
+    assert not [p for p in pids.values() if alive(p)] and not pid_file.exists()
+    step = result["step"]
+    assert 300 <= step < result["steps"]
+    # the test's own bag (recorder stopped cleanly by the launcher)
+    with AnyReader([clean_bag]) as reader:
+        counts = {x.topic: x.msgcount for x in reader.connections}
+    assert counts["/hs/measurement"] == step
+    assert counts["/hs/command"] in (step, step + 1)  # + the unanswered one
+    # the recorder killed by SIGKILL: readable to its last chunk, then reindexed
+    assert not (killed_bag / "metadata.yaml").exists()
+    recovered = list(bag.read_messages(killed_bag, tolerant=True))
+    meas = sum(1 for m in recovered if m.topic == c.MEASUREMENT_TOPIC)
+    assert 0 < meas <= step
+    info = bag.reindex(killed_bag)
+    assert info["message_count"] == len(recovered)
+    with AnyReader([killed_bag]) as reader:
+        assert sum(x.msgcount for x in reader.connections) == len(recovered)
+    print(f"\nPS killed at step {step} (real time): NS abort "
+          f"{(result['abort_monotonic_s'] - killed_at) * 1e3:.1f} ms after the kill "
+          f"(unanswered {result['unanswered_s'] * 1e3:.1f} ms), hs-test exit {exit_s:.2f} s; "
+          f"killed recorder kept {meas}/{step} measurements, {len(recovered)} messages")
+
+
+@pytest.mark.ros(limit=120)
+def test_ns_killed_ps_holds_and_reports_on_diagnostics(ros_env_vars, tmp_path, rclpy_context):
+    """SIGKILL the NS mid-test (real time): the PS sees commands stop for ``ns_timeout``,
+    holds, says so on /diagnostics, and applies nothing after; it stays up and ACTIVE-held."""
+    ns_timeout = 0.3
+    cfg = experiment(tmp_path)
+    node = [sys.executable, "-m", "sstp_ros.cli", "node"]
+    result_file = tmp_path / "result.json"
+    specs = [
+        NodeSpec("ns", [*node, "ns", *ros_args({
+            "config": str(cfg), "vp": VP, "tp": TP, "test_id": "ns-kill", "time_scale": 1.0,
+            "watchdog_timeout": 2.0, "result_file": str(result_file)})], ros_env_vars,
+            ready_name=NS_NODE_NAME),
+        NodeSpec("ps", [*node, "ps", *ros_args({"config": str(cfg), "ns_timeout": ns_timeout,
+                                                "diagnostics_period": 0.2})], ros_env_vars),
+    ]
+    obs = Observer(rclpy_context)
+    client = None
+    try:
+        with running_nodes(specs, pid_file=tmp_path / "pids.json", log_dir=tmp_path) as procs:
+            client = LabClient("ns_kill_launcher")
+            client.prepare_ps()
+            client.start_ns()
+            obs.spin_until(lambda: _running_step(obs) > 300, "a running real-time test")
+            os.killpg(procs["ns"].pid, signal.SIGKILL)
+            procs["ns"].popen.wait(timeout=WAIT)
+
+            def lost():
+                return [v for v in obs.values(PS_STATUS) if "NS lost" in v["_message"]]
+
+            held = obs.spin_until(lost, "the PS's NS-lost status")[0]
+            applied = int(held["applied"])
+            later = len(obs.statuses)
+            obs.spin_until(lambda: len(obs.values(PS_STATUS)) and len(obs.statuses) > later + 5,
+                           "later PS statuses")
+            assert all(int(v["applied"]) == applied for v in obs.values(PS_STATUS)[-3:])
+            assert procs["ps"].alive()
+            assert client.ps_state() == "active"  # held in place, not moved, not re-armed
+            stop_node(procs["ns"])
+    finally:
+        if client is not None:
+            client.close()
+        obs.close()
+    assert held["_level"] == c.WARN
+    silence = float(held["reason"].split("no command for ")[1].split(" s")[0])
+    # the PS's own report: silent for ns_timeout, checked every min(0.25, ns_timeout / 4) s
+    assert ns_timeout < silence < ns_timeout + 0.25 + 0.2
+    assert not result_file.exists()  # the NS died without a result
+    print(f"\nNS killed: PS held after {silence:.2f} s of silence (ns_timeout {ns_timeout} s), "
+          f"{applied} commands applied, none after")
