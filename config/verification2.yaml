@@ -7,7 +7,7 @@ protocol:
   tol: 0.01
   max_tests: 40                     # hard budget, initial design included
   min_tests: 10                     # robust rule: never stop before this many tests
-  patience: 3                       # robust rule: criterion held this many iterations
+  patience: 4                       # robust rule: EI/mu* < 0.4 tol on this many iterations
   objectives: [peak_du, peak_r, energy]
   discrepancy: absolute             # or: relative
   n_candidates: 4096

@@ -42,7 +42,8 @@ class ProtocolConfig(StrictModel):
     tol: Annotated[float, Field(gt=0)] = 0.01
     max_tests: Annotated[int, Field(ge=2)] = 40
     min_tests: Annotated[int, Field(ge=1)] = 10
-    patience: Annotated[int, Field(ge=1)] = 3
+    patience: Annotated[int, Field(ge=1)] = 4
+    robust_tol: Annotated[float, Field(gt=0)] | None = None  # robust rule: default 0.4 tol
     objectives: Annotated[list[Response], Field(min_length=1)] = list(RESPONSE_NAMES)
     discrepancy: Literal["absolute", "relative"] = "absolute"
     n_candidates: Annotated[int, Field(ge=16)] = 4096
@@ -142,6 +143,7 @@ class Campaign:
         self.sstp = SSTP(
             self.bounds, n_init=p.n_init, seed=p.seed, stopping=p.stopping, tol=p.tol,
             max_tests=p.max_tests, min_tests=p.min_tests, patience=p.patience,
+            robust_tol=p.robust_tol,
             objectives=[RESPONSE_NAMES.index(o) for o in p.objectives],
             n_candidates=p.n_candidates, sampler=p.sampler,
         )

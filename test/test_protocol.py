@@ -46,27 +46,24 @@ def first_hit(Y, y_max, tol=0.01):
     return int(hit[0]) + 1 if hit.size else None
 
 
-@pytest.mark.parametrize("name,seed", [("branin", 0), ("branin", 1), ("camel", 0),
-                                       ("camel", 2)])
-def test_robust_rule_finds_the_maximum_and_stops(name, seed):
+# The hardest seeds of each function for the robust rule (docs/protocol.md, seeds 0..9): on
+# Goldstein-Price seeds 0 and 7 EI first reaches 1 % regret at tests 29 and 30.
+@pytest.mark.parametrize("name,seed", [("branin", 0), ("branin", 8), ("camel", 3), ("camel", 4),
+                                       ("goldstein_price", 0), ("goldstein_price", 7)])
+def test_default_robust_rule_reaches_1pct_regret_within_30_before_it_stops(name, seed):
     evaluate, bounds, y_max = problem(name)
-    res = run_protocol(evaluate, bounds, seed=seed)
+    res = run_protocol(evaluate, bounds, seed=seed)  # defaults only: no per-function settings
     assert res.stop_reason == "criterion"
-    assert 20 <= len(res.X) <= 30  # min_tests = 10 d; then 3 converged iterations
+    assert 20 <= len(res.X) <= 40  # min_tests = 10 d; then 4 converged iterations
     hit = first_hit(res.Y, y_max)
     assert hit is not None and hit <= 30
     value, x = res.maxima()[0]
     assert value == res.Y[:, 0].max() and evaluate(x)[0] == value
     last = res.history[-1]
-    assert last["streak"] >= 3 and all(h["criterion_met"] for h in res.history[-3:])
-
-
-def test_ei_finds_narrow_goldstein_price_peak_within_30(seed=8):
-    """Log Goldstein-Price: EI needs ~15-30 tests here; the budget, not the rule, ends it."""
-    evaluate, bounds, y_max = problem("goldstein_price")
-    res = run_protocol(evaluate, bounds, seed=seed, max_tests=30, min_tests=30)
-    hit = first_hit(res.Y, y_max)
-    assert hit is not None and hit <= 30
+    assert last["streak"] >= 4 and all(h["robust_met"] for h in res.history[-4:])
+    for h in res.history:  # the streak counts EI/mu* < 0.4 tol, not the paper's tol
+        assert h["robust_met"] == (max(h["max_norm_ei"]) < 0.004)
+        assert h["criterion_met"] == (max(h["max_norm_ei"]) < 0.01)
 
 
 def test_paper_rule_stops_on_its_criterion():
@@ -137,6 +134,8 @@ def test_rejects_bad_arguments():
         SSTP(bounds, stopping="eager")
     with pytest.raises(ValueError):
         SSTP(bounds, max_tests=3)
+    with pytest.raises(ValueError):
+        SSTP(bounds, robust_tol=0.02)  # above tol
     sstp = SSTP(bounds)
     sstp.tell([0.5], [1.0, 2.0])
     with pytest.raises(ValueError):

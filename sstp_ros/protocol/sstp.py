@@ -47,11 +47,16 @@ class SSTP:
     n_init : size of the scrambled-Sobol' initial design (the paper uses 4).
     seed : seeds the initial design, each iteration's candidate set and the Kriging multistarts.
     stopping : "paper" stops the first time max_{j,x} EI_j/mu*_j < tol, exactly as published;
-        "robust" (default) needs that for `patience` consecutive iterations and at least
-        `min_tests` tests (default 10 d, the usual size for a trustworthy Kriging fit): a
-        surrogate fitted to few points can be confidently wrong (the paper's Verification #1
-        stops too early for two of its three discrepancies).
-    tol : the EI/mu* threshold (paper: 0.01).
+        "robust" (default) needs max_{j,x} EI_j/mu*_j < `robust_tol` (default 0.4 tol) on
+        `patience` (default 4) consecutive iterations and at least `min_tests` tests (default
+        10 d, the usual size for a trustworthy Kriging fit). A surrogate fitted to few points can
+        be confidently wrong (the paper's Verification #1 stops too early for two of its three
+        discrepancies), and on a function with a narrow peak EI/mu* hovers at 0.3-1 % for many
+        iterations before a test falls into the peak: one published-threshold dip is no proof
+        of convergence, a sustained lower level is (docs/protocol.md has the measurements).
+    tol : the EI/mu* threshold of the paper rule (paper: 0.01).
+    robust_tol : the EI/mu* threshold of the robust rule (default 0.4 tol).
+    patience : consecutive iterations the robust threshold must hold (default 4).
     max_tests : hard budget of tests including the initial design (default 40, both rules).
     objectives : indices j of the responses that drive the search (default: all); the paper's
         Verification #1 runs each discrepancy alone.
@@ -72,7 +77,8 @@ class SSTP:
         max_tests: int | None = None,
         objectives: list[int] | None = None,
         min_tests: int | None = None,
-        patience: int = 3,
+        patience: int = 4,
+        robust_tol: float | None = None,
         n_candidates: int = 4096,
         sampler: str = "sobol",
         n_refine: int = 3,
@@ -91,6 +97,9 @@ class SSTP:
         self.objectives = None if objectives is None else [int(j) for j in objectives]
         self.min_tests = 10 * len(self.bounds) if min_tests is None else int(min_tests)
         self.patience = int(patience)
+        self.robust_tol = 0.4 * tol if robust_tol is None else float(robust_tol)
+        if not 0 < self.robust_tol <= tol:
+            raise ValueError("need 0 < robust_tol <= tol")
         self.n_candidates, self.sampler, self.n_refine = int(n_candidates), sampler, int(n_refine)
         self.min_distance = float(min_distance)
         self.kriging = dict(kriging or {})
@@ -152,8 +161,9 @@ class SSTP:
         log_ei = np.array([a.log_ei for a in acquisitions])
         k = int(np.argmax(log_ei))
         met = bool(log_ei[k] < np.log(self.tol))
+        robust_met = bool(log_ei[k] < np.log(self.robust_tol))
         previous = next((h for h in self.history if h["n_tests"] == n - 1), None)
-        streak = (previous["streak"] + 1 if previous else 1) if met else 0
+        streak = (previous["streak"] + 1 if previous else 1) if robust_met else 0
         robust_ok = streak >= self.patience and n >= self.min_tests
         if (met and self.stopping == "paper") or (robust_ok and self.stopping == "robust"):
             self.stop_reason = "criterion"
@@ -174,6 +184,7 @@ class SSTP:
             "chosen_x": None if x is None else x.tolist(),
             "hyperparameters": [_hyperparameters(self.models[j]) for j in objectives],
             "criterion_met": met,
+            "robust_met": robust_met,
             "streak": streak,
             "stop": self.stop_reason,
         })
