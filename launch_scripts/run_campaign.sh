@@ -1,7 +1,12 @@
 #!/usr/bin/env bash
-# The main job (installs everything into .venv first); offline Monte Carlo map until the DDS campaign lands.
+# The main job: an SSTP campaign over DDS (NS, PS emulator, recorder and supervisor as separate
+# ROS 2 processes), default config/verification2.yaml, into a fresh runs/campaign-<time>/.
+# Installs everything into .venv first. Extra arguments go to `sstp campaign`
+# (e.g. --config config/verification1_peak_du.yaml, --time-scale 1, --out DIR --resume).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 source "$ROOT/launch_scripts/setup_env.sh"
 cd "$ROOT"
-exec sstp mc-map --out runs/mc-map "$@"
+out=(--out "runs/campaign-$(date +%Y%m%d-%H%M%S)")
+for arg in "$@"; do [ "$arg" = "--out" ] && out=(); done
+exec sstp campaign "${out[@]}" "$@"

@@ -48,9 +48,15 @@ def cmd_simulate(args) -> int:
     from sstp_ros.physics.simulate import simulate
 
     cfg = _with_simulation(load_experiment(args.config), dt=args.dt)
-    res = simulate(cfg, args.vp, args.tp, model=args.model, ideal=not args.lab, seed=args.seed)
+    lab = args.lab and args.model == "hs"
+    res = simulate(cfg, args.vp, args.tp, model=args.model, ideal=not args.lab, seed=args.seed,
+                   tracking=lab, compensation=not args.no_compensation)
     out = {k: float(v[0]) for k, v in res.responses.items()}
     out.update(_test_settings(cfg, args.vp, args.tp, args.model), steps=res.steps)
+    if lab:  # RTHS tracking criteria of target vs measured displacement
+        out.update({k: float(v[0]) for k, v in res.tracking.items()},
+                   actuator=cfg.actuator.model_dump(),
+                   compensation="none" if args.no_compensation else cfg.compensation.method)
     _print(out, args.json)
     return 0
 
@@ -61,6 +67,18 @@ def cmd_node(args) -> int:
     module = {"ns": "ns_node", "ps": "ps_node", "recorder": "recorder",
               "supervisor": "supervisor"}[args.which]
     return importlib.import_module(f"sstp_ros.nodes.{module}").main(args.ros_args)
+
+
+def cmd_report(args) -> int:
+    from sstp_ros.report.bag_report import report
+
+    try:
+        summary = report(Path(args.source), Path(args.out) if args.out else None)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"sstp: report failed: {exc}", file=sys.stderr)
+        return 1
+    _print(summary, args.json)
+    return 0
 
 
 def cmd_campaign(args) -> int:
@@ -136,7 +154,9 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
         out.update({k: result[k] for k in ("peak_du", "peak_r", "energy") if k in result})
         out.update(_test_settings(cfg, opts.vp, opts.tp, "hs"), test_id=result.get("test_id"),
                    time_scale=opts.time_scale, ideal=opts.ideal)
-        keys += ("step", "abort_monotonic_s", "unanswered_s", "silence_s", "bag")
+        keys += ("step", "abort_monotonic_s", "unanswered_s", "silence_s", "bag",
+                 "compensation", "J1_delay_ms", "J2_rms_pct", "J3_peak_pct")
+    keys += ("rt_cpu", "rt_fifo_priority", "rt_notes")
     out.update({k: result[k] for k in keys if k in result})
     _print(out, as_json)
     if not out["ok"]:
@@ -227,6 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--lab", action="store_true",
                     help="HS through the configured actuator plant and sensor noise")
     sp.add_argument("--seed", type=int, default=0, help="sensor-noise seed (with --lab)")
+    sp.add_argument("--no-compensation", action="store_true",
+                    help="with --lab: switch the configured delay compensation off")
     sp.set_defaults(func=cmd_simulate)
 
     sp = sub.add_parser("mc-map", help="Monte Carlo grid of the three discrepancies")
@@ -290,6 +312,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--step-timeout", type=float, default=5.0,
                     help="give up when a command is unanswered this long [s]")
     sp.set_defaults(func=cmd_redrive)
+
+    sp = sub.add_parser("report", help="re-analyse a bag or a campaign directory from its logs")
+    sp.add_argument("source", help="a bag directory or a campaign directory (campaign.json)")
+    sp.add_argument("--out", default=None, help="report directory (default: beside the source)")
+    sp.add_argument("--json", action="store_true", help="print one JSON object")
+    sp.set_defaults(func=cmd_report)
 
     sp = sub.add_parser("campaign", help="the main job: an SSTP campaign (over DDS by default)")
     sp.add_argument("--config", default="config/verification2.yaml", help="campaign YAML")

@@ -130,3 +130,15 @@ def test_killed_supervisor_resumes_to_the_same_design(finished, campaign_config,
     np.testing.assert_array_equal(again["design"]["X"], whole["design"]["X"])
     assert [t["hs"] for t in again["tests"]] == [t["hs"] for t in whole["tests"]]
     _pids_gone(out)
+
+
+def test_report_from_the_logs_equals_the_live_campaign(finished, tmp_path):
+    from sstp_ros.report.bag_report import report
+
+    out, _, _ = finished
+    summary = report(out, tmp_path / "report")
+    assert summary["all_equal_live"] and len(summary["tests"]) == 6
+    for t in summary["tests"]:
+        assert t["steps"] == 3000
+        assert 0 <= t["tracking"]["J1_delay_ms"] < 5  # the emulated 1 ms lag, seen in the log
+        assert Path(t["figure"]).exists()
