@@ -31,11 +31,8 @@ Services: ``~/start``, ``~/abort`` (std_srvs/Trigger). Status on /diagnostics.
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import gc
 import json
-import os
 import sys
 import threading
 import time
@@ -43,13 +40,12 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
 from sstp_ros.config import AT2Config, ExperimentConfig, load_experiment
-from sstp_ros.nodes import realtime
+from sstp_ros.nodes import realtime, runtime
 from sstp_ros.physics.compensation import make_compensator
 from sstp_ros.physics.responses import ResponseTracker
 from sstp_ros.physics.simulate import ground_motion
@@ -419,57 +415,17 @@ class NSNode(Node):
         self._diag_pub.publish(c.diagnostic_array([status], self.get_clock().now().to_msg()))
 
 
-def make_hs_executor():
-    """Executor of a node's HS data path: EventsExecutor (C++ event queue, no wait-set rebuild
-    per message) when SSTP_HS_EXECUTOR=events, else SingleThreadedExecutor. (In these wheels
-    the EventsExecutor never answers services, lifecycle or plain, so never for a main node.)
-    """
-    if os.environ.get("SSTP_HS_EXECUTOR", "single") == "events":
-        try:
-            from rclpy.experimental import EventsExecutor
-
-            return EventsExecutor()
-        except ImportError:
-            pass
-    return SingleThreadedExecutor()
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run the NS node until SIGINT/SIGTERM; prints ``contract.ready_line('ns_integrator')``."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    realtime.apply_from_env()  # before rclpy.init: every thread inherits it
-    rclpy.init(args=argv)
-    parser = argparse.ArgumentParser(prog="ns_node", description=__doc__.splitlines()[0])
-    parser.parse_args(rclpy.utilities.remove_ros_args(argv))
+    runtime.init_process(argv, "ns_node", __doc__.splitlines()[0])
     node = NSNode()
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    hs_executor = make_hs_executor()
-    hs_executor.add_node(node.hs_node)
-    hs_thread = threading.Thread(target=_spin_quietly, args=(hs_executor,), name="ns-hs",
-                                 daemon=True)
-    hs_thread.start()
-    print(c.ready_line(NS_NODE_NAME), flush=True)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
+
+    def finish() -> None:
         node._stop("NS shut down")
         if node._thread is not None:  # let a running test write its result and report
             node._thread.join(timeout=2.0)
-        executor.shutdown()
-        hs_executor.shutdown()
-        node.hs_node.destroy_node()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
 
-
-def _spin_quietly(executor) -> None:
-    """Spin until shutdown (the context going away ends it without a traceback)."""
-    with contextlib.suppress(ExternalShutdownException, RuntimeError):
-        executor.spin()
+    return runtime.spin_until_shutdown(node, NS_NODE_NAME, finish)
 
 
 if __name__ == "__main__":

@@ -20,11 +20,8 @@ report.
 
 from __future__ import annotations
 
-import argparse
-import contextlib
 import importlib
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -32,12 +29,11 @@ from typing import Protocol
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
-from sstp_ros.nodes import realtime
+from sstp_ros.nodes import runtime
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
@@ -137,7 +133,14 @@ class PSNode(LifecycleNode):
         self.create_service(Trigger, c.RESET_SPECIMEN_SERVICE, self._on_reset)
         period = float(self.get_parameter("diagnostics_period").value)
         if period > 0:
-            self.create_timer(period, lambda: self.report(c.OK, "status"))
+            self.create_timer(period, self._periodic_report)
+
+    def _periodic_report(self) -> None:
+        """The current state, so a monitor that missed the one-off report of a hold sees it."""
+        if self._reason and not self._active:
+            self.report(c.WARN, f"holding: {self._reason}")
+        else:
+            self.report(c.OK, "status")
 
     # --- lifecycle --------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -339,43 +342,12 @@ class PSNode(LifecycleNode):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the PS node until SIGINT/SIGTERM; prints ``contract.ready_line('ps')`` when up.
-
-    ``argv`` carries ``--ros-args`` (parameters, remappings); nothing else is accepted.
-    SingleThreadedExecutor, not EventsExecutor: in these wheels (rclpy 7.1.6) the
-    EventsExecutor never answers the lifecycle services (/ps/get_state times out).
+    """Run the PS node until SIGINT/SIGTERM (it holds on the way out); prints
+    ``contract.ready_line('ps')`` when up. ``argv`` carries ``--ros-args`` only.
     """
-    argv = list(sys.argv[1:] if argv is None else argv)
-    realtime.apply_from_env()  # SSTP_RT_CPU / SSTP_RT_FIFO, before rclpy.init (all threads)
-    rclpy.init(args=argv)
-    parser = argparse.ArgumentParser(prog="ps_node", description=__doc__.splitlines()[0])
-    parser.parse_args(rclpy.utilities.remove_ros_args(argv))
+    runtime.init_process(argv, "ps_node", __doc__.splitlines()[0])
     node = PSNode()
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    hs_executor = SingleThreadedExecutor()
-    hs_executor.add_node(node.hs_node)
-    threading.Thread(target=_spin_quietly, args=(hs_executor,), name="ps-hs",
-                     daemon=True).start()
-    print(c.ready_line(c.PS_NODE_NAME), flush=True)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node._safe_state()
-        executor.shutdown()
-        hs_executor.shutdown()
-        node.hs_node.destroy_node()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
-
-def _spin_quietly(executor) -> None:
-    """Spin until shutdown (the context going away ends it without a traceback)."""
-    with contextlib.suppress(ExternalShutdownException, RuntimeError):
-        executor.spin()
+    return runtime.spin_until_shutdown(node, c.PS_NODE_NAME, node._safe_state)
 
 
 if __name__ == "__main__":
