@@ -123,20 +123,26 @@ class PlaybackClock:
     """Bag time <-> wall time under pause and rate changes (thread-safe, ROS-free).
 
     The mapping is re-anchored at every change, so changing the rate or pausing never makes
-    the playback jump: bag time advances at ``rate`` x wall time from where it is.
+    the playback jump: bag time advances at ``rate`` x wall time from where it is. It stands
+    still until playback starts (the first ``jump``: while waiting for subscribers) and never
+    runs past ``end_ns`` (while waiting for acknowledgements), so /clock stays in the bag.
     """
 
-    def __init__(self, bag_ns: int, rate: float, paused: bool = False) -> None:
+    def __init__(self, bag_ns: int, rate: float, paused: bool = False,
+                 end_ns: int | None = None) -> None:
         self._cond = threading.Condition()
         self._bag_ns = bag_ns
         self._wall_ns = time.monotonic_ns()
         self.rate = rate
         self.paused = paused
+        self.end_ns = end_ns
+        self._started = False
 
     def _now(self) -> int:
-        if self.paused:
+        if self.paused or not self._started:
             return self._bag_ns
-        return self._bag_ns + int((time.monotonic_ns() - self._wall_ns) * self.rate)
+        now = self._bag_ns + int((time.monotonic_ns() - self._wall_ns) * self.rate)
+        return now if self.end_ns is None else min(now, self.end_ns)
 
     def now(self) -> int:
         """The current playback time (recorded log time, ns since the epoch)."""
@@ -160,6 +166,7 @@ class PlaybackClock:
         """Restart the mapping at ``bag_ns`` (playback start, and each ``--loop`` pass)."""
         with self._cond:
             self._bag_ns, self._wall_ns = bag_ns, time.monotonic_ns()
+            self._started = True
             self._cond.notify_all()
 
     def sleep_until(self, bag_ns: int, stop: threading.Event) -> bool:
@@ -353,8 +360,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                          remap=_remaps(args.remap),
                          overrides=load_qos_overrides(args.qos_profile_overrides_path))
     rclpy.init(args=argv)
-    clock = PlaybackClock(info["starting_time"]["nanoseconds_since_epoch"], args.rate,
-                          paused=args.start_paused)
+    start_ns = info["starting_time"]["nanoseconds_since_epoch"]
+    clock = PlaybackClock(start_ns, args.rate, paused=args.start_paused,
+                          end_ns=start_ns + info["duration"]["nanoseconds"])
     node = Replayer(topics, clock, args.clock)
     executor = SingleThreadedExecutor()
     executor.add_node(node)
