@@ -142,3 +142,23 @@ def test_report_from_the_logs_equals_the_live_campaign(finished, tmp_path):
         assert t["steps"] == 3000
         assert 0 <= t["tracking"]["J1_delay_ms"] < 5  # the emulated 1 ms lag, seen in the log
         assert Path(t["figure"]).exists()
+
+
+def test_campaign_with_an_external_ps(campaign_config, ros_env_vars, tmp_path):
+    """`--ps external`: the launcher starts no PS; the supervisor drives the one that runs."""
+    from sstp_ros.hs_test import ros_args
+    from sstp_ros.processes import NodeSpec, running_nodes
+
+    exp = campaign_config.parent / "exp.yaml"
+    ps = NodeSpec("ps", [sys.executable, "-m", "sstp_ros.cli", "node", "ps",
+                         *ros_args({"config": str(exp)})], ros_env_vars)
+    out = tmp_path / "external"
+    with running_nodes([ps], log_dir=tmp_path) as procs:
+        proc = _campaign(campaign_config, out, ros_env_vars, "--ps", "external")
+        stdout, stderr = proc.communicate(timeout=350)
+        assert procs["ps"].alive()  # the launcher left the external PS alone
+    assert proc.returncode == 0, stderr
+    summary = json.loads(stdout)
+    assert summary["ok"] and summary["n_tests"] == 6
+    assert list((out / "logs").glob("ns*")) and not list((out / "logs").glob("ps*"))
+    _pids_gone(out)
