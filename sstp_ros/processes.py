@@ -145,19 +145,20 @@ def kill_from_pid_file(path: Path, *, grace: float = 2.0) -> list[int]:
     except FileNotFoundError:
         return []
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        alive = [pid for pid in pids if _pid_alive(pid)]
+        alive = [pid for pid in pids if pid_alive(pid)]
         if not alive:
             break
         for pid in alive:
             _signal_group(pid, sig)
         deadline = time.monotonic() + grace
-        while time.monotonic() < deadline and any(_pid_alive(pid) for pid in alive):
+        while time.monotonic() < deadline and any(pid_alive(pid) for pid in alive):
             time.sleep(0.05)
     path.unlink(missing_ok=True)
     return pids
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether a process with this PID exists (zombies included: reap before asking)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

@@ -25,6 +25,7 @@ from sstp_ros.config import DEFAULT_EXPERIMENT, load_experiment
 from sstp_ros.nodes.ns_node import STATUS_NAME
 from sstp_ros.physics.responses import RESPONSE_NAMES
 from sstp_ros.physics.simulate import simulate
+from sstp_ros.processes import pid_alive
 
 VP, TP = 0.44, 2.20
 RUN_LIMIT = 80.0  # s, upper bound for one hs-test subprocess
@@ -41,14 +42,6 @@ def experiment(tmp_path: Path, **sections: dict) -> Path:
     path = tmp_path / "experiment.yaml"
     path.write_text(yaml.safe_dump(data))
     return path
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def hs_test(
@@ -76,7 +69,7 @@ def hs_test(
             proc.kill()
             proc.wait()
     assert set(pids) == {"ns", "ps"}, err
-    assert not [p for p in pids.values() if _alive(p)], f"node processes left: {pids}"
+    assert not [p for p in pids.values() if pid_alive(p)], f"node processes left: {pids}"
     assert not pid_file.exists()
     return proc.returncode, json.loads(out.splitlines()[-1]), err
 

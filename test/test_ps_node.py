@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import signal
 import sys
 import time
@@ -26,7 +25,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
-from sstp_ros.processes import NodeProcess, NodeSpec, NodeStartError, running_nodes
+from sstp_ros.processes import NodeProcess, NodeSpec, NodeStartError, pid_alive, running_nodes
 
 FACTORY = "test_ps_node:make_spring_ps"
 DT_NS = 10_000_000  # 0.01 s steps
@@ -304,14 +303,6 @@ def test_ns_lost_holds_and_reports(launch_ps, client):
 
 
 # --- the launcher itself ----------------------------------------------------------------------
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 def test_running_nodes_stops_stubborn_process_on_exception(tmp_path):
     script = (
         "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
@@ -330,7 +321,7 @@ def test_running_nodes_stops_stubborn_process_on_exception(tmp_path):
         assert json.loads(pid_file.read_text()) == {"stubborn": pid}
         raise RuntimeError("boom")
     assert procs["stubborn"].popen.returncode == -signal.SIGTERM
-    assert not _alive(pid)
+    assert not pid_alive(pid)
     assert not pid_file.exists()
 
 

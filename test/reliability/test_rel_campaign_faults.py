@@ -19,10 +19,11 @@ from pathlib import Path
 
 import pytest
 import yaml
-from reliability_util import ROOT, WAIT, Observer, alive, sstp
+from reliability_util import ROOT, WAIT, Observer, sstp
 
 from sstp_ros.campaign import noise_seed
 from sstp_ros.nodes.ns_node import STATUS_NAME
+from sstp_ros.processes import pid_alive
 
 N_TESTS, DURATION = 5, 3.0
 STEPS = round(DURATION / 0.001)
@@ -85,7 +86,7 @@ def test_ps_and_supervisor_killed_campaign_completes(campaign_config, ros_env_va
         _wait(proc, "test 1 failed and retried, test 2 done",
               lambda: len(_state(out)["tests"]) >= 3)
         new_pids = json.loads((out / "pids.json").read_text())
-        assert new_pids["ps"] != pids["ps"] and alive(new_pids["ps"])
+        assert new_pids["ps"] != pids["ps"] and pid_alive(new_pids["ps"])
         os.kill(new_pids["supervisor"], signal.SIGKILL)
         _, first_err = proc.communicate(timeout=WAIT)
     finally:
@@ -95,7 +96,7 @@ def test_ps_and_supervisor_killed_campaign_completes(campaign_config, ros_env_va
             proc.wait()
     assert proc.returncode != 0
     for pid in new_pids.values():
-        assert not alive(pid)
+        assert not pid_alive(pid)
     assert "ps process exited (-9): restart 1/" in first_err, first_err[-3000:]
     assert "supervisor: test 1 attempt 1 failed" in first_err, first_err[-3000:]
     done = len(_state(out)["tests"])

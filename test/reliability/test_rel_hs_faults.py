@@ -15,13 +15,13 @@ import sys
 import time
 
 import pytest
-from reliability_util import TP, VP, WAIT, Observer, alive, experiment, sstp, wait_pids
+from reliability_util import TP, VP, WAIT, Observer, experiment, sstp, wait_pids
 
 from sstp_ros import bag
 from sstp_ros import contract as c
 from sstp_ros.hs_test import LabClient, ros_args
 from sstp_ros.nodes.ns_node import NS_NODE_NAME, STATUS_NAME
-from sstp_ros.processes import NodeSpec, running_nodes, stop_node
+from sstp_ros.processes import NodeSpec, pid_alive, running_nodes, stop_node
 
 PS_STATUS = f"{c.PS_NODE_NAME}: actuator"
 
@@ -83,7 +83,7 @@ def test_ps_killed_in_real_time_aborts_holds_exits_and_bags_open(ros_env_vars, t
     assert result["abort_monotonic_s"] - killed_at < 0.2  # NS's own abort time vs the kill
     assert result["unanswered_s"] < 0.2
     assert exit_s < 3.0, f"hs-test exited {exit_s:.2f} s after the PS was killed"
-    assert not [p for p in pids.values() if alive(p)] and not pid_file.exists()
+    assert not [p for p in pids.values() if pid_alive(p)] and not pid_file.exists()
     step = result["step"]
     assert 300 <= step < result["steps"]
     # the test's own bag (recorder stopped cleanly by the launcher)
