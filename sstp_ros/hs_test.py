@@ -78,8 +78,7 @@ def ros_args(params: dict[str, object]) -> list[str]:
 def node_env() -> dict[str, str]:
     """Own domain (localhost only) unless ROS_DOMAIN_ID is set; this checkout importable."""
     if "ROS_DOMAIN_ID" in os.environ:
-        env = dict(os.environ)
-        env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+        env = ros_env.with_dds_defaults(dict(os.environ))
     else:
         env = ros_env.apply_isolated_env(ros_env.domain_id_for())
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)

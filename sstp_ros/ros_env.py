@@ -11,6 +11,7 @@ import os
 import socket
 import sys
 from collections.abc import Mapping
+from pathlib import Path
 
 #: ROS_DOMAIN_IDs that are safe on Linux with Fast DDS's default port mapping (0 is the
 #: shared default domain, so tests never use it).
@@ -49,10 +50,21 @@ def domain_in_use(domain_id: int) -> bool:
     return False
 
 
+FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / "config" / "fastdds_profile.xml"
+
+
+def with_dds_defaults(env: dict[str, str]) -> dict[str, str]:
+    """The wheels' prefix and our Fast DDS profile (3 s participant lease, so a killed node
+    leaves the graph in seconds, not 20 s), unless the caller chose its own."""
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    if FASTDDS_PROFILE.exists():
+        env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
+    return env
+
+
 def isolated_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, str]:
     """Environment for a node process that only talks to peers on this host and domain."""
-    env = dict(os.environ if base is None else base)
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env = with_dds_defaults(dict(os.environ if base is None else base))
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.pop("ROS_STATIC_PEERS", None)
