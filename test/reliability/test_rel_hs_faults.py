@@ -152,7 +152,8 @@ def test_ns_killed_ps_holds_and_reports_on_diagnostics(ros_env_vars, tmp_path, r
     assert held["_level"] == c.WARN
     silence = float(held["reason"].split("no command for ")[1].split(" s")[0])
     # the PS's own report: silent for ns_timeout, checked every min(0.25, ns_timeout / 4) s
-    assert ns_timeout < silence < ns_timeout + 0.25 + 0.2
+    # (the reason prints the silence to 0.01 s, so one just over ns_timeout reads as equal)
+    assert ns_timeout <= silence < ns_timeout + 0.25 + 0.2
     assert not result_file.exists()  # the NS died without a result
     print(f"\nNS killed: PS held after {silence:.2f} s of silence (ns_timeout {ns_timeout} s), "
           f"{applied} commands applied, none after")
