@@ -27,6 +27,7 @@ from sstp_ros.processes import NodeProcess, NodeSpec, running_nodes
 
 CALL_TIMEOUT = 15.0  # s, any single service call (discovery on a loaded 2-core machine)
 DRAIN_S = 0.3  # s: let the recorder take the last measurements off the wire
+MATCH_S = 1.0  # s: let the recorder's readers match the writers before a test starts
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -186,7 +187,10 @@ class LabClient:
                 if time.monotonic() > deadline:
                     raise HSTestError(f"recorder did not subscribe to {topic} in {timeout} s")
                 self.drain(0.05)
-        self.drain(DRAIN_S)  # endpoint matching follows discovery by a moment
+        # endpoint matching follows discovery by a moment, and must be done before a real-time
+        # test's SCHED_FIFO nodes take both cores (measured: a recorder starved of them once
+        # recorded no command at all after a 0.3 s wait)
+        self.drain(MATCH_S)
 
     def start_ns(self) -> None:
         from std_srvs.srv import Trigger
