@@ -134,29 +134,6 @@ def write_pid_file(path: Path, procs: Mapping[str, NodeProcess]) -> None:
     tmp.replace(path)
 
 
-def kill_from_pid_file(path: Path, *, grace: float = 2.0) -> list[int]:
-    """Clean up after a crashed launcher: signal every process group in a PID file.
-
-    Escalates SIGINT -> SIGTERM -> SIGKILL; returns the PIDs found and removes the file.
-    """
-    path = Path(path)
-    try:
-        pids = [int(pid) for pid in json.loads(path.read_text()).values()]
-    except FileNotFoundError:
-        return []
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        alive = [pid for pid in pids if pid_alive(pid)]
-        if not alive:
-            break
-        for pid in alive:
-            _signal_group(pid, sig)
-        deadline = time.monotonic() + grace
-        while time.monotonic() < deadline and any(pid_alive(pid) for pid in alive):
-            time.sleep(0.05)
-    path.unlink(missing_ok=True)
-    return pids
-
-
 def pid_alive(pid: int) -> bool:
     """Whether a process with this PID exists (zombies included: reap before asking)."""
     try:
