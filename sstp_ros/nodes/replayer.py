@@ -54,6 +54,7 @@ NODE_NAME = "replayer"
 #: rmw's default depth, which rosbag2's player uses because history is not in the bag.
 DEFAULT_DEPTH = 10
 #: What rclpy's TimeSource subscribes with (rclcpp's ClockQoS): best effort, keep-last 1.
+MATCH_SETTLE_S = 0.5  # s, see Replayer.wait_for_subscribers
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 _POLICIES = {
     "history": HistoryPolicy,
@@ -261,12 +262,20 @@ class Replayer(Node):
         self._clock_pub.publish(Clock(clock=c.stamp_from_ns(self.clock.now())))
 
     def wait_for_subscribers(self, timeout: float) -> list[str]:
-        """Wait until every publisher is matched; return the topics still unmatched."""
+        """Wait until every publisher is matched; return the topics still unmatched.
+
+        A writer sees its reader before the reader has matched the writer back; samples sent
+        in between are dropped by the reader and a keep-last writer cannot repair them all
+        (measured: the first 78 of 3000 lost), hence the settling time once all are matched.
+        """
         deadline = time.monotonic() + timeout
         while True:
             missing = [t for t, p in self.publishers_by_topic.items()
                        if p.get_subscription_count() == 0]
-            if not missing or time.monotonic() >= deadline:
+            if not missing:
+                time.sleep(MATCH_SETTLE_S)
+                return missing
+            if time.monotonic() >= deadline:
                 return missing
             time.sleep(0.02)
 
