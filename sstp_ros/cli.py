@@ -131,7 +131,8 @@ def cmd_redrive(args) -> int:
 
 
 HS_FIGURES = ("steps", "late_steps", "late_fraction", "steps_per_s", "latency_p50_ms",
-              "latency_p99_ms", "jitter_p50_ms", "jitter_p99_ms", "wall_s")
+              "latency_p99_ms", "latency_max_ms", "jitter_p50_ms", "jitter_p99_ms",
+              "jitter_max_ms", "wall_s")
 
 
 def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:

@@ -20,9 +20,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sstp_ros import contract as c
 from sstp_ros.config import DEFAULT_EXPERIMENT, load_experiment
-from sstp_ros.nodes.ns_node import STATUS_NAME
 from sstp_ros.physics.responses import RESPONSE_NAMES
 from sstp_ros.physics.simulate import simulate
 from sstp_ros.processes import pid_alive
@@ -32,6 +30,10 @@ RUN_LIMIT = 80.0  # s, upper bound for one hs-test subprocess
 #: Tests that are not about the watchdog give it room: a shared, loaded 2-core machine can
 #: stall a node process for more than the default 0.1 s.
 RELAXED = ("--watchdog-timeout", "2.0")
+#: The PS is killed this long after both node PIDs exist: start-up takes ~1 s here and the
+#: lock-step test ~11 s. No DDS observer in this process: one that joined mid-test stalled
+#: the loop (see the test).
+KILL_AFTER_S = 5.0
 
 
 def experiment(tmp_path: Path, **sections: dict) -> Path:
@@ -103,44 +105,26 @@ def test_out_of_stroke_command_from_ns_fails_naming_the_limit(ros_env_vars, tmp_
 
 
 @pytest.mark.ros
-def test_killing_ps_mid_test_aborts_within_watchdog(ros_env_vars, tmp_path, rclpy_context):
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
+def test_killing_ps_mid_test_aborts_within_watchdog(ros_env_vars, tmp_path):
+    """SIGKILL the PS mid-test: the NS aborts within 0.2 s of the kill, naming the lost PS.
 
-    node = rclpy.create_node("hs_test_observer", context=rclpy_context)
-    executor = SingleThreadedExecutor(context=rclpy_context)
-    executor.add_node(node)
-    steps: list[int] = []
-
-    def on_diagnostics(msg: c.DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.name == STATUS_NAME:
-                values = c.diagnostic_values(status)
-                if values["state"] == "running":
-                    steps.append(int(values["step"]))
-
-    node.create_subscription(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, on_diagnostics,
-                             c.DIAGNOSTICS_QOS)
+    The kill is timed from the PIDs, not from a /diagnostics subscriber in this process: such
+    an observer is discovered by the NS mid-test, and in one run of four (CI included) the
+    loop then stalled 0.1-0.33 s and the 0.1 s watchdog aborted before the kill.
+    """
     killed_at: list[float] = []
 
-    def kill_ps_once_running(pids: dict[str, int]) -> None:
-        deadline = time.monotonic() + 30.0
-        while not (steps and steps[-1] > 200) and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        assert steps, "the NS never reported a running test"
+    def kill_ps_mid_test(pids: dict[str, int]) -> None:
+        time.sleep(KILL_AFTER_S)
         killed_at.append(time.monotonic())
         os.kill(pids["ps"], signal.SIGKILL)
 
-    try:
-        rc, out, err = hs_test(ros_env_vars, tmp_path, "--vp", str(VP), "--tp", str(TP),
-                               "--watchdog-timeout", "0.1", while_running=kill_ps_once_running)
-    finally:
-        executor.shutdown()
-        node.destroy_node()
+    rc, out, err = hs_test(ros_env_vars, tmp_path, "--vp", str(VP), "--tp", str(TP),
+                           "--watchdog-timeout", "0.1", while_running=kill_ps_mid_test)
     assert rc == 1
     assert not out["ok"] and "PS lost" in out["reason"], out["reason"]
     assert "ps process exited" in out["reason"] and "PS lost" in err
-    assert 0 < out["step"] < out["steps"]
+    assert 0 < out["step"] < out["steps"], f"not killed mid-test: {out['reason']}"
     # CLOCK_MONOTONIC is system-wide, so the NS's abort time compares with the kill time
     assert out["abort_monotonic_s"] - killed_at[0] < 0.2
     assert out["unanswered_s"] < 0.2

@@ -77,11 +77,12 @@ def build_substructure(cfg: ExperimentConfig, vp: float | None, tp: float | None
     )
 
 
-def _ms_percentiles(values_ns: np.ndarray) -> tuple[float | None, float | None]:
+def _ms_percentiles(values_ns: np.ndarray) -> tuple[float | None, float | None, float | None]:
+    """p50, p99 and max in ms: the worst step is what trips a watchdog."""
     if values_ns.size == 0:
-        return None, None
-    p50, p99 = np.percentile(values_ns, [50, 99]) * 1e-6
-    return float(p50), float(p99)
+        return None, None, None
+    p50, p99, worst = np.percentile(values_ns, [50, 99, 100]) * 1e-6
+    return float(p50), float(p99), float(worst)
 
 
 class _Run:
@@ -145,15 +146,16 @@ class _Run:
         k = self.step
         end = self.t_end_ns or time.monotonic_ns()
         wall = (end - self.t_start_ns) * 1e-9 if self.t_start_ns else 0.0
-        lat50, lat99 = _ms_percentiles(self.latency_ns[:k])
-        jit50, jit99 = _ms_percentiles(self.jitter_ns[:k]) if self.time_scale > 0 else (None,) * 2
+        lat50, lat99, lat_max = _ms_percentiles(self.latency_ns[:k])
+        jit50, jit99, jit_max = (_ms_percentiles(self.jitter_ns[:k]) if self.time_scale > 0
+                                 else (None,) * 3)
         out: dict[str, object] = {
             "state": self.state, "reason": self.reason, "test_id": self.test_id,
             "vp": self.vp, "tp": self.tp, "time_scale": self.time_scale,
             "step": k, "steps": self.ns.n_steps, "late_steps": self.late,
             "late_fraction": self.late / k if k else 0.0,
-            "jitter_p50_ms": jit50, "jitter_p99_ms": jit99,
-            "latency_p50_ms": lat50, "latency_p99_ms": lat99,
+            "jitter_p50_ms": jit50, "jitter_p99_ms": jit99, "jitter_max_ms": jit_max,
+            "latency_p50_ms": lat50, "latency_p99_ms": lat99, "latency_max_ms": lat_max,
             "steps_per_s": k / wall if wall > 0 else 0.0, "wall_s": wall,
             "compensation": self.comp.method,
         }
