@@ -8,21 +8,24 @@ import time
 import numpy as np
 
 from sstp_ros.config import ExperimentConfig
-from sstp_ros.physics import restoring
+from sstp_ros.physics.monte_carlo import default_workers, monte_carlo
 from sstp_ros.physics.responses import RESPONSE_NAMES
 from sstp_ros.physics.simulate import simulate
 
 
-def bench_mc(cfg: ExperimentConfig, samples: int, seed: int = 0, check: int = 3) -> dict:
-    """HS + CS for `samples` random (Vp, Tp) in one batch each; check a few against scalar runs."""
+def bench_mc(cfg: ExperimentConfig, samples: int, seed: int = 0, check: int = 3,
+             workers: int | None = None) -> dict:
+    """HS + CS for `samples` random (Vp, Tp) (`monte_carlo`: batches over worker processes);
+    check a few against scalar runs. ``cpu_s`` counts the workers too."""
     rng = np.random.default_rng(seed)
     vp, tp = rng.uniform(*cfg.bounds.vp, samples), rng.uniform(*cfg.bounds.tp, samples)
     simulate(cfg, vp[:1], tp[:1], "hs")  # JIT (cached on disk after the first run)
+    workers = default_workers() if workers is None else workers
     load0 = os.getloadavg()[0]
-    t0, c0 = time.perf_counter(), time.process_time()
-    hs = simulate(cfg, vp, tp, "hs").responses
-    cs = simulate(cfg, vp, tp, "cs").responses
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    t0, c0 = time.perf_counter(), _cpu_s()
+    res = monte_carlo(cfg, vp, tp, ("hs", "cs"), workers=workers)
+    wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+    hs, cs = res["hs"], res["cs"]
     worst = 0.0
     for i in range(min(check, samples)):
         for model, batch in (("hs", hs), ("cs", cs)):
@@ -37,6 +40,12 @@ def bench_mc(cfg: ExperimentConfig, samples: int, seed: int = 0, check: int = 3)
         "cpu_s": cpu,
         "samples_per_s": samples / wall,
         "max_rel_diff_vs_scalar": worst,
-        "numba_parallel": restoring.PARALLEL,
+        "workers": workers,
         "loadavg_1min": [load0, os.getloadavg()[0]],
     }
+
+
+def _cpu_s() -> float:
+    """CPU time of this process and its finished children (the Monte Carlo workers)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system

@@ -211,7 +211,10 @@ def cmd_bench(args) -> int:
     from sstp_ros.benchmarks import bench_mc
 
     if args.what == "mc":
-        _print(bench_mc(load_experiment(args.config), args.samples), args.json)
+        if args.workers is not None and args.workers < 1:
+            raise SystemExit(f"sstp: --workers = {args.workers} must be >= 1")
+        _print(bench_mc(load_experiment(args.config), args.samples, workers=args.workers),
+               args.json)
         return 0
     if args.what == "loop":
         from sstp_ros.hs_test import HSTestOptions
@@ -269,6 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
     common(sp)
     sp.add_argument("what", choices=("mc", "loop"))
     sp.add_argument("--samples", type=int, default=1000, help="mc: Monte Carlo samples")
+    sp.add_argument("--workers", type=int, default=None,
+                    help="mc: worker processes (default: one per CPU)")
     sp.add_argument("--rate", type=float, default=1000.0, help="loop: step rate [Hz] (1/dt)")
     sp.add_argument("--duration", type=float, default=5.0, help="loop: simulated time [s]")
     sp.add_argument("--time-scale", type=float, default=1.0,

@@ -8,6 +8,7 @@ from sstp_ros.config import load_experiment, parse_experiment
 from sstp_ros.physics.actuator import ActuatorFault
 from sstp_ros.physics.emulator import EmulatedPS
 from sstp_ros.physics.ground_motion import Pulse
+from sstp_ros.physics.responses import RESPONSE_NAMES
 from sstp_ros.physics.restoring import build_restoring, virgin_state
 from sstp_ros.physics.simulate import simulate
 from sstp_ros.physics.structure import Structure
@@ -250,7 +251,7 @@ def test_substructure_from_array_equals_lazy(cfg):
 def test_monte_carlo_batch_equals_scalar_bit_for_bit(cfg):
     """The Monte Carlo benchmark's batch path (HS and CS) against one-by-one runs."""
     rng = np.random.default_rng(3)
-    n = 600  # above the parallel-kernel threshold, in case SSTP_NUMBA_PARALLEL=1
+    n = 600
     vp, tp = rng.uniform(*cfg.bounds.vp, n), rng.uniform(*cfg.bounds.tp, n)
     short = cfg.model_copy(update={"simulation": cfg.simulation.model_copy(
         update={"duration": 4.0})})
@@ -262,17 +263,21 @@ def test_monte_carlo_batch_equals_scalar_bit_for_bit(cfg):
                 assert batch[key][i] == one[key][0]
 
 
-def test_parallel_kernel_gives_the_same_bits():
-    from sstp_ros.physics import restoring
+def test_monte_carlo_over_worker_processes_gives_the_same_bits(cfg):
+    """Split over 3 forked workers (uneven chunks) = one serial batch = one-by-one runs."""
+    from sstp_ros.physics.monte_carlo import monte_carlo
 
-    cfg = load_experiment()
-    m = build_restoring([cfg.specimen[0].hs_model])
-    rng = np.random.default_rng(0)
-    n = 1000
-    du0 = rng.normal(0, 0.01, (n, 1))
-    args = (du0, du0 + rng.normal(0, 1e-3, (n, 1)), rng.normal(0, 5e3, (n, 1)),
-            np.abs(du0) + 1e-3, np.zeros((n, 1)), m.A, m.beta, m.gamma, m.n, m._du1,
-            m._width, m._slope, m._max_h)
-    for a, b in zip(restoring._bouc_wen_advance(*args),
-                    restoring._bouc_wen_advance_parallel(*args), strict=True):
-        np.testing.assert_array_equal(a, b)
+    rng = np.random.default_rng(5)
+    n = 7
+    vp, tp = rng.uniform(*cfg.bounds.vp, n), rng.uniform(*cfg.bounds.tp, n)
+    short = cfg.model_copy(update={"simulation": cfg.simulation.model_copy(
+        update={"duration": 2.0})})
+    split = monte_carlo(short, vp, tp, workers=3)
+    serial = monte_carlo(short, vp, tp, workers=1, chunk=4)
+    for model in ("hs", "cs"):
+        for key in RESPONSE_NAMES:
+            np.testing.assert_array_equal(split[model][key], serial[model][key])
+        one = simulate(short, vp[n - 1], tp[n - 1], model).responses
+        assert all(split[model][k][n - 1] == one[k][0] for k in RESPONSE_NAMES)
+    with pytest.raises(ValueError, match="workers = 0"):
+        monte_carlo(short, vp, tp, workers=0)

@@ -10,13 +10,12 @@ running its tests one by one.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from sstp_ros.config import BoucWenConfig, LinearConfig
 
@@ -82,9 +81,7 @@ class BoucWen:
 
     def advance(self, state: SpecimenState, du_new: np.ndarray) -> SpecimenState:
         du_new = np.ascontiguousarray(du_new, dtype=float)
-        kernel = (_bouc_wen_advance_parallel
-                  if PARALLEL and du_new.shape[0] >= PARALLEL_MIN_ROWS else _bouc_wen_advance)
-        r, s, e = kernel(
+        r, s, e = _bouc_wen_advance(
             state.du, du_new, state.r, state.s, state.energy,
             self.A, self.beta, self.gamma, self.n, self._du1, self._width, self._slope,
             self._max_h,
@@ -108,19 +105,21 @@ def _bouc_wen_rate(r, du, s0, h, sign_h, A, beta, gamma, nexp, du1, width, slope
     return (A * f - hyst) * h, r * h
 
 
-def _bouc_wen_advance_impl(du0, du1n, r0, s0, e0, A, beta, gamma, nexp, du1, width, slope,
-                           max_h):
+# fastmath stays off: a batch must equal its tests run one by one to the last bit
+@njit(cache=True)
+def _bouc_wen_advance(du0, du1n, r0, s0, e0, A, beta, gamma, nexp, du1, width, slope, max_h):
     """RK4 along the linear elongation path of each (test, element), own sub-step count each.
 
     Compiled because the PS emulator calls it once per HS step on the real-time path, and the
-    Monte Carlo maps call it for 10^4 tests at once; one kernel serves both (compiled twice:
-    serial, and with ``prange`` over tests; every (test, element) is computed alone, so both
-    give the same bits). Parameters are scalars, not a tuple, and the rate is inlined: ~4x
-    cheaper per element-step than the first version, with the same bits.
+    Monte Carlo maps call it for 10^4 tests at once; one kernel serves both (every (test,
+    element) is computed alone, so a batch gives the bits of its tests). Parameters are
+    scalars, not a tuple, and the rate is inlined: ~4x cheaper per element-step than the
+    first version, with the same bits. Monte Carlo uses the CPUs by processes
+    (`physics.monte_carlo`), not by threads here.
     """
     n, m = du0.shape
     r_out, s_out, e_out = np.empty((n, m)), np.empty((n, m)), np.empty((n, m))
-    for i in prange(n):
+    for i in range(n):
         for j in range(m):
             a_, b_, g_, n_ = A[j], beta[j], gamma[j], nexp[j]
             d1_, w_, sl_ = du1[j], width[j], slope[j]
@@ -144,15 +143,6 @@ def _bouc_wen_advance_impl(du0, du1n, r0, s0, e0, A, beta, gamma, nexp, du1, wid
             r_out[i, j], e_out[i, j] = r, e
             s_out[i, j] = max(s, abs(du1n[i, j]))
     return r_out, s_out, e_out
-
-
-# fastmath stays off: a batch must equal its tests run one by one to the last bit
-_bouc_wen_advance = njit(cache=True)(_bouc_wen_advance_impl)
-_bouc_wen_advance_parallel = njit(cache=True, parallel=True)(_bouc_wen_advance_impl)
-# Threads only on request (SSTP_NUMBA_PARALLEL=1): on this shared 2-core machine a prange
-# region waits for its slowest thread, and a descheduled one made a batch 30x slower.
-PARALLEL = os.environ.get("SSTP_NUMBA_PARALLEL", "0") == "1"
-PARALLEL_MIN_ROWS = 512  # below this (and on the node's real-time path) never a thread pool
 
 
 def build_restoring(cfgs: Sequence[BoucWenConfig | LinearConfig]) -> BoucWen | LinearElastic:

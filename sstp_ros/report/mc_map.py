@@ -1,7 +1,8 @@
 """Monte Carlo ("exact") discrepancy maps over the (Vp, Tp) box: the truth the SSTP is judged by.
 
-Every sample runs the HS model (degrading specimen, ideal actuator) and the CS model in one
-vectorised batch each; results are cached as .npz keyed by config and grid so figures reuse them.
+Every sample runs the HS model (degrading specimen, ideal actuator) and the CS model
+(`physics.monte_carlo`: vectorised batches over one worker process per CPU); results are
+cached as .npz keyed by config and grid so figures reuse them.
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from sstp_ros.config import ExperimentConfig
+from sstp_ros.physics.monte_carlo import monte_carlo
 from sstp_ros.physics.responses import RESPONSE_NAMES
-from sstp_ros.physics.simulate import simulate
 
 
 @dataclass(frozen=True)
@@ -35,22 +36,12 @@ class MCMap:
         return {"value": float(d[i, j]), "vp": float(self.vp[j]), "tp": float(self.tp[i])}
 
 
-def _batched(cfg: ExperimentConfig, vp: np.ndarray, tp: np.ndarray, model: str, chunk: int):
-    out = {k: np.empty(vp.size) for k in RESPONSE_NAMES}
-    for start in range(0, vp.size, chunk):
-        sl = slice(start, start + chunk)
-        res = simulate(cfg, vp[sl], tp[sl], model=model, ideal=True).responses
-        for k in RESPONSE_NAMES:
-            out[k][sl] = res[k]
-    return out
-
-
-def compute_mc_map(cfg: ExperimentConfig, n: int = 40, chunk: int = 2500) -> MCMap:
+def compute_mc_map(cfg: ExperimentConfig, n: int = 40, workers: int | None = None) -> MCMap:
     vp_axis = np.linspace(*cfg.bounds.vp, n)
     tp_axis = np.linspace(*cfg.bounds.tp, n)
     VP, TP = np.meshgrid(vp_axis, tp_axis)
-    hs = _batched(cfg, VP.ravel(), TP.ravel(), "hs", chunk)
-    cs = _batched(cfg, VP.ravel(), TP.ravel(), "cs", chunk)
+    res = monte_carlo(cfg, VP.ravel(), TP.ravel(), ("hs", "cs"), workers=workers)
+    hs, cs = res["hs"], res["cs"]
     shape = VP.shape
     return MCMap(
         vp_axis, tp_axis,
