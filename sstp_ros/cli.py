@@ -151,13 +151,14 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
     keys = HS_FIGURES
     if bench:
         out.update(dt=cfg.simulation.dt, time_scale=opts.time_scale)
+        keys += ("bag",)
     else:
         out.update({k: result[k] for k in ("peak_du", "peak_r", "energy") if k in result})
         out.update(_test_settings(cfg, opts.vp, opts.tp, "hs"), test_id=result.get("test_id"),
                    time_scale=opts.time_scale, ideal=opts.ideal)
         keys += ("step", "abort_monotonic_s", "unanswered_s", "silence_s", "bag",
                  "compensation", "J1_delay_ms", "J2_rms_pct", "J3_peak_pct")
-    keys += ("rt_cpu", "rt_fifo_priority", "rt_notes")
+    keys += ("rt_cpu", "rt_fifo_priority", "rt_main_thread_priority", "rt_notes")
     out.update({k: result[k] for k in keys if k in result})
     _print(out, as_json)
     if not out["ok"]:
@@ -224,7 +225,8 @@ def cmd_bench(args) -> int:
         cfg = _with_simulation(load_experiment(args.config), dt=1.0 / args.rate,
                                duration=args.duration)
         vp, tp = (sum(b) / 2 for b in (cfg.bounds.vp, cfg.bounds.tp))
-        opts = HSTestOptions(vp=vp, tp=tp, time_scale=args.time_scale, test_id="bench-loop")
+        opts = HSTestOptions(vp=vp, tp=tp, time_scale=args.time_scale, test_id="bench-loop",
+                             record=Path(args.record) if args.record else None)
         return _hs_test(cfg, opts, args.json, bench=True)
     raise SystemExit(f"unknown benchmark {args.what!r}")
 
@@ -278,6 +280,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--duration", type=float, default=5.0, help="loop: simulated time [s]")
     sp.add_argument("--time-scale", type=float, default=1.0,
                     help="loop: 1 real time, >1 slowed, 0 lock-step")
+    sp.add_argument("--record", default=None,
+                    help="loop: record the test to this bag directory (recorder running)")
     sp.set_defaults(func=cmd_bench)
 
     sp = sub.add_parser("node", help="run a node process: ns, ps, recorder or supervisor")

@@ -31,7 +31,6 @@ Services: ``~/start``, ``~/abort`` (std_srvs/Trigger). Status on /diagnostics.
 
 from __future__ import annotations
 
-import gc
 import json
 import sys
 import threading
@@ -146,27 +145,30 @@ class _Run:
         k = self.step
         end = self.t_end_ns or time.monotonic_ns()
         wall = (end - self.t_start_ns) * 1e-9 if self.t_start_ns else 0.0
-        lat50, lat99, lat_max = _ms_percentiles(self.latency_ns[:k])
-        jit50, jit99, jit_max = (_ms_percentiles(self.jitter_ns[:k]) if self.time_scale > 0
-                                 else (None,) * 3)
         out: dict[str, object] = {
             "state": self.state, "reason": self.reason, "test_id": self.test_id,
             "vp": self.vp, "tp": self.tp, "time_scale": self.time_scale,
             "step": k, "steps": self.ns.n_steps, "late_steps": self.late,
             "late_fraction": self.late / k if k else 0.0,
-            "jitter_p50_ms": jit50, "jitter_p99_ms": jit99, "jitter_max_ms": jit_max,
-            "latency_p50_ms": lat50, "latency_p99_ms": lat99, "latency_max_ms": lat_max,
             "steps_per_s": k / wall if wall > 0 else 0.0, "wall_s": wall,
             "compensation": self.comp.method,
         }
+        if self.state == "running":  # progress only: percentiles hold the GIL ~1 ms mid-test
+            return out
+        lat50, lat99, lat_max = _ms_percentiles(self.latency_ns[:k])
+        jit50, jit99, jit_max = (_ms_percentiles(self.jitter_ns[:k]) if self.time_scale > 0
+                                 else (None,) * 3)
+        out.update({
+            "jitter_p50_ms": jit50, "jitter_p99_ms": jit99, "jitter_max_ms": jit_max,
+            "latency_p50_ms": lat50, "latency_p99_ms": lat99, "latency_max_ms": lat_max,
+        })
         if self.state == "done":
             out.update({key: float(v[0]) for key, v in self.tracker.summary().items()})
-        if self.state != "running":
-            out.update(self.criteria())
-            out.update(self.comp.summary())
-            if self.rt_notes:
-                out["rt_notes"] = "; ".join(self.rt_notes)
-            out.update({f"rt_{k}": v for k, v in self.rt.items()})
+        out.update(self.criteria())
+        out.update(self.comp.summary())
+        if self.rt_notes:
+            out["rt_notes"] = "; ".join(self.rt_notes)
+        out.update({f"rt_{k}": v for k, v in self.rt.items()})
         out.update(self.abort_info)
         return out
 
@@ -345,9 +347,7 @@ class NSNode(Node):
     def _loop(self, run: _Run) -> None:
         """Wait for the PS and send step 1; the measurement callback steps the test from there."""
         self.report()
-        gc.collect()
-        gc.freeze()  # what exists now is never scanned again
-        gc.disable()  # a collection pause on the real-time path is a late step
+        runtime.pause_gc()
         reason = None
         try:
             if not self._wait_for_ps(self._first_timeout_ns * 1e-9):
@@ -384,8 +384,7 @@ class NSNode(Node):
             self._pending_ns = -1  # stop accepting; nothing more is published
             reason = reason or ("" if run.ns.done else self._stop_reason or "stopped")
             run.state, run.reason = ("aborted", reason) if reason else ("done", "")
-        gc.enable()
-        gc.unfreeze()
+        runtime.resume_gc()
         self._write_result(run)
         self.report()
         log = self.get_logger()

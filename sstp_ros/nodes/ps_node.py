@@ -181,6 +181,7 @@ class PSNode(LifecycleNode):
         self._last_wall_ns = 0
         self._commander_gid = None
         self._second_commander()  # learns the commander (its GID) if it is the only one
+        runtime.pause_gc()
         self._active = True
         self._set_state("active", "activated")
         return SUCCESS
@@ -304,6 +305,7 @@ class PSNode(LifecycleNode):
     def _safe_state(self) -> None:
         self._active = False
         self._last_wall_ns = 0
+        runtime.resume_gc()
         if self.model is not None:
             self.model.hold()
 

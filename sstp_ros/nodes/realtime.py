@@ -32,6 +32,27 @@ def apply_from_env() -> list[str]:
     return NOTES
 
 
+def lower_main_thread() -> None:
+    """Run the calling (main) thread one SCHED_FIFO priority below the rest of the process.
+
+    Called once the DDS threads and the data-path thread exist (they keep the configured
+    priority). The main thread runs the main node's executor (timers, services, diagnostics):
+    at equal FIFO priority on the same CPU it ran to completion before a waiting step could
+    (FIFO does not time-slice); under normal scheduling it could be preempted while holding
+    the GIL, and a step then waited for the GIL behind other processes' time slices. One
+    priority lower it never preempts a step and is never preempted while a step waits for it.
+    """
+    prio = APPLIED.get("fifo_priority")
+    if prio is None:
+        return
+    lower = max(os.sched_get_priority_min(os.SCHED_FIFO), prio - 1)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(lower))  # 0 = this thread
+        APPLIED["main_thread_priority"] = lower
+    except OSError as exc:
+        NOTES.append(f"main thread kept FIFO {prio} ({exc})")
+
+
 def launcher_env(role: str, time_scale: float) -> dict[str, str]:
     """Env for a node of an HS test: real time pins NS and PS to different CPUs, FIFO 10.
 

@@ -1,30 +1,39 @@
 """How an HS node process runs: real-time settings, rclpy, a data-path thread, clean exit.
 
 The NS and the PS each have a main node (services, timers, lifecycle) and a small data-path
-node carrying the /hs/* streams on an executor thread of its own, so a service call or a
-diagnostics timer never delays a step. Both processes start and stop the same way.
+node carrying the /hs/* streams on a thread of its own (:class:`DataPath`), so a service call
+or a diagnostics timer never delays a step. Both processes start and stop the same way.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import os
+import gc
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 
 import rclpy
+from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.subscription import Subscription
 
 from sstp_ros import contract as c
 from sstp_ros.nodes import realtime
+
+#: GIL hand-over interval of node processes. Python's 5 ms default let the main thread (its
+#: executor's Python, a diagnostics report) keep a step waiting for the GIL that long.
+SWITCH_INTERVAL_S = 1e-4
 
 
 def init_process(argv: Sequence[str] | None, prog: str, description: str) -> list[str]:
     """Apply SSTP_RT_* (before rclpy.init, so every thread inherits it), init rclpy and
     accept nothing on the command line but ``--ros-args``."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     realtime.apply_from_env()
     rclpy.init(args=argv)
     argparse.ArgumentParser(prog=prog, description=description).parse_args(
@@ -33,24 +42,80 @@ def init_process(argv: Sequence[str] | None, prog: str, description: str) -> lis
     return argv
 
 
-def make_hs_executor():
-    """Executor of the data path: EventsExecutor (C++ event queue, no wait-set rebuild per
-    message) when SSTP_HS_EXECUTOR=events, else SingleThreadedExecutor. (In these wheels the
-    EventsExecutor never answers services, lifecycle or plain, so never for a main node.)"""
-    if os.environ.get("SSTP_HS_EXECUTOR", "single") == "events":
-        try:
-            from rclpy.experimental import EventsExecutor
-
-            return EventsExecutor()
-        except ImportError:
-            pass
-    return SingleThreadedExecutor()
+def pause_gc() -> None:
+    """For the length of a test: collect once, freeze what exists (never scanned again) and
+    stop automatic collection; a full collection of a node process takes milliseconds, which
+    on the real-time path are late steps. ``resume_gc`` undoes it."""
+    gc.collect()
+    gc.freeze()
+    gc.disable()
 
 
-def _spin_quietly(executor) -> None:
-    """Spin until shutdown (the context going away ends it without a traceback)."""
-    with contextlib.suppress(ExternalShutdownException, RuntimeError):
-        executor.spin()
+def resume_gc() -> None:
+    gc.enable()
+    gc.unfreeze()
+
+
+class DataPath:
+    """Takes the data-path node's messages and runs their callbacks on one thread: no executor.
+
+    rclpy's SingleThreadedExecutor rebuilds its whole wait set in Python and wraps every
+    callback in a task on each wake-up; for the one subscription of an HS node that was most
+    of a step's cost. This loop waits on an rcl wait set of the node's current subscriptions
+    (rebuilt only when they change: the PS creates and destroys its own on configure/cleanup)
+    and takes every ready message straight into its callback. Each subscription handle is held
+    while waited on, so a concurrent destroy is deferred, as the executor does. (The
+    EventsExecutor of these wheels answered no services and delivered no message to a node on
+    a second thread, so it was no option.)
+    """
+
+    WAIT_NS = 50_000_000  # wake up this often to see new subscriptions and shutdown
+
+    def __init__(self, node) -> None:
+        self.node = node
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"{node.get_name()}-data",
+                                        daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def shutdown(self, timeout: float = 1.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        ctx = self.node.context
+        with contextlib.suppress(ExternalShutdownException, RuntimeError):
+            while not self._stop.is_set() and ctx.ok():
+                subs = list(self.node.subscriptions)
+                if not subs:
+                    time.sleep(self.WAIT_NS * 1e-9)
+                    continue
+                self._wait_and_take(subs, ctx)
+
+    def _wait_and_take(self, subs: list[Subscription], ctx) -> None:
+        with contextlib.ExitStack() as held:
+            try:
+                for sub in subs:
+                    held.enter_context(sub.handle)
+                held.enter_context(ctx.handle)
+            except InvalidHandle:  # destroyed meanwhile: pick up the new set next round
+                return
+            handles = [sub.handle for sub in subs]
+            wait_set = _rclpy.WaitSet(len(handles), 0, 0, 0, 0, 0, ctx.handle)
+            while not self._stop.is_set() and list(self.node.subscriptions) == subs:
+                wait_set.clear_entities()
+                for handle in handles:
+                    wait_set.add_subscription(handle)
+                wait_set.wait(self.WAIT_NS)
+                for sub, handle in zip(subs, handles, strict=True):
+                    while (taken := handle.take_message(sub.msg_type, sub.raw)) is not None:
+                        if sub._callback_type is Subscription.CallbackType.MessageOnly:
+                            sub.callback(taken[0])
+                        else:
+                            sub.callback(*taken)
 
 
 def spin_until_shutdown(node, ready_name: str, on_exit: Callable[[], None]) -> int:
@@ -58,10 +123,9 @@ def spin_until_shutdown(node, ready_name: str, on_exit: Callable[[], None]) -> i
     (the NS ends its test, the PS holds). Prints ``contract.ready_line(ready_name)`` once up."""
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    hs_executor = make_hs_executor()
-    hs_executor.add_node(node.hs_node)
-    threading.Thread(target=_spin_quietly, args=(hs_executor,), name=f"{ready_name}-hs",
-                     daemon=True).start()
+    data_path = DataPath(node.hs_node)
+    data_path.start()
+    realtime.lower_main_thread()
     print(c.ready_line(ready_name), flush=True)
     try:
         executor.spin()
@@ -70,7 +134,7 @@ def spin_until_shutdown(node, ready_name: str, on_exit: Callable[[], None]) -> i
     finally:
         on_exit()
         executor.shutdown()
-        hs_executor.shutdown()
+        data_path.shutdown()
         node.hs_node.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown()
