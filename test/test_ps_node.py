@@ -203,6 +203,20 @@ def test_lifecycle_over_services(launch_ps, client, tmp_path):
 
 
 @pytest.mark.ros
+def test_impossible_transitions_are_refused_and_the_ps_lives(launch_ps, client):
+    """rclpy raises on a transition the current state lacks; the PS answers "no" instead."""
+    proc = launch_ps()
+    assert not client.transition(Transition.TRANSITION_ACTIVATE)  # while unconfigured
+    assert not client.transition(Transition.TRANSITION_DEACTIVATE)
+    assert proc.alive() and client.state() == "unconfigured"
+    client.activate()
+    assert not client.transition(Transition.TRANSITION_CONFIGURE)  # while active
+    assert not client.transition(Transition.TRANSITION_ACTIVATE)
+    assert proc.alive() and client.state() == "active"
+    assert client.round_trip(1, [0.001]).position[0] == pytest.approx(0.001)  # still serving
+
+
+@pytest.mark.ros
 def test_configure_fails_cleanly_on_bad_factory(launch_ps, client):
     proc = launch_ps(model_factory="no_such_module:make")
     assert not client.transition(Transition.TRANSITION_CONFIGURE)

@@ -28,6 +28,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
+from sstp_ros.nodes.lifecycle_guard import refuse_invalid_transitions
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
@@ -100,6 +101,7 @@ class ActuatorNode(LifecycleNode):
 
     def __init__(self, hardware: ActuatorHardware, **kwargs) -> None:
         super().__init__(c.PS_NODE_NAME, **kwargs)
+        refuse_invalid_transitions(self)  # a wrong request is answered, never fatal
         self.hw = hardware
         for name, default in (("actuator_ids", ["act1"]), ("stroke", 0.25),
                               ("velocity_limit", 2.0), ("force_limit", 1e5),

@@ -34,6 +34,7 @@ from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
 from sstp_ros.nodes import runtime
+from sstp_ros.nodes.lifecycle_guard import refuse_invalid_transitions
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
@@ -95,6 +96,7 @@ class PSNode(LifecycleNode):
 
     def __init__(self, *, model_factory: ModelFactory | None = None, **kwargs) -> None:
         super().__init__(c.PS_NODE_NAME, **kwargs)
+        refuse_invalid_transitions(self)  # a wrong request is answered, never fatal
         self._factory_override = model_factory
         self.declare_parameter("config", "")
         self.declare_parameter("ideal", False)
