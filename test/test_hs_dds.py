@@ -31,8 +31,7 @@ RUN_LIMIT = 80.0  # s, upper bound for one hs-test subprocess
 #: stall a node process for more than the default 0.1 s.
 RELAXED = ("--watchdog-timeout", "2.0")
 #: The PS is killed this long after both node PIDs exist: start-up takes ~1 s here and the
-#: lock-step test ~11 s. No DDS observer in this process: one that joined mid-test stalled
-#: the loop (see the test).
+#: lock-step test ~11 s.
 KILL_AFTER_S = 5.0
 
 
@@ -108,9 +107,10 @@ def test_out_of_stroke_command_from_ns_fails_naming_the_limit(ros_env_vars, tmp_
 def test_killing_ps_mid_test_aborts_within_watchdog(ros_env_vars, tmp_path):
     """SIGKILL the PS mid-test: the NS aborts within 0.2 s of the kill, naming the lost PS.
 
-    The kill is timed from the PIDs, not from a /diagnostics subscriber in this process: such
-    an observer is discovered by the NS mid-test, and in one run of four (CI included) the
-    loop then stalled 0.1-0.33 s and the 0.1 s watchdog aborted before the kill.
+    The kill is timed from the PIDs, not from a /diagnostics subscriber in this process: with
+    the data path on an rclpy executor, that observer's mid-test discovery stalled the loop
+    0.1-0.33 s in one run of four (CI included), and the 0.1 s watchdog fired before the
+    kill. (With ``runtime.DataPath`` the observer version passed 8 runs of 8.)
     """
     killed_at: list[float] = []
 
