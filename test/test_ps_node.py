@@ -217,6 +217,19 @@ def test_impossible_transitions_are_refused_and_the_ps_lives(launch_ps, client):
 
 
 @pytest.mark.ros
+def test_reconfigured_ps_serves_commands_again(launch_ps, client):
+    """cleanup destroys the data-path subscription and configure makes a new one: the
+    data-path thread must pick the new one up (it waits on the current subscriptions)."""
+    launch_ps()
+    client.activate()
+    assert client.round_trip(1, [0.001]).position[0] == pytest.approx(0.001)
+    assert client.transition(Transition.TRANSITION_DEACTIVATE)
+    assert client.transition(Transition.TRANSITION_CLEANUP)
+    client.activate()
+    assert client.round_trip(1, [0.002]).position[0] == pytest.approx(0.002)
+
+
+@pytest.mark.ros
 def test_configure_fails_cleanly_on_bad_factory(launch_ps, client):
     proc = launch_ps(model_factory="no_such_module:make")
     assert not client.transition(Transition.TRANSITION_CONFIGURE)
