@@ -315,7 +315,8 @@ def build_parser() -> argparse.ArgumentParser:
     common(sp)
     sp.add_argument("bag", help="bag of the recorded test (/hs/command, /hs/measurement)")
     sp.add_argument("--ps", choices=("emulator", "external"), default="emulator",
-                    help="start the PS emulator (--config), or use a PS node that already runs")
+                    help="start the PS emulator (from the bag's /hs/experiment, or --config), "
+                         "or use a PS node that already runs")
     sp.add_argument("--ideal", action="store_true", help="emulator: ideal actuator, no noise")
     sp.add_argument("--seed", type=int, default=0, help="emulator: sensor-noise seed")
     sp.add_argument("--record", default=None, help="write the re-driven stream to this bag")

@@ -11,10 +11,12 @@ import array
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+import yaml
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 # Importing rclpy is harmless; what needs AMENT_PREFIX_PATH is rclpy.init and type lookup,
 # which every node does after importing this module.
@@ -26,8 +28,10 @@ ros_env.ensure_ament_prefix()
 COMMAND_TOPIC = "/hs/command"
 MEASUREMENT_TOPIC = "/hs/measurement"
 DIAGNOSTICS_TOPIC = "/diagnostics"
+EXPERIMENT_TOPIC = "/hs/experiment"
 COMMAND_TYPE = JointState
 MEASUREMENT_TYPE = JointState
+EXPERIMENT_TYPE = String
 
 PS_NODE_NAME = "ps"
 PS_CHANGE_STATE_SERVICE = f"/{PS_NODE_NAME}/change_state"
@@ -67,6 +71,33 @@ DIAGNOSTICS_QOS = QoSProfile(
     depth=10,
     durability=DurabilityPolicy.VOLATILE,
 )
+
+#: /hs/experiment (std_msgs/String, YAML, see :func:`experiment_text`): the NS publishes the
+#: test it starts. TRANSIENT_LOCAL depth 1: a recorder or monitor that joins later still gets
+#: the current test, so every bag carries the experiment its commands came from (``sstp
+#: redrive`` rebuilds the emulated PS from it).
+EXPERIMENT_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+
+
+def experiment_text(experiment: Mapping, **test: object) -> str:
+    """The /hs/experiment payload: {"test": test id, Vp, Tp, time scale...,
+    "experiment": the whole experiment config as JSON-able data}."""
+    return yaml.safe_dump({"test": dict(test), "experiment": dict(experiment)},
+                          sort_keys=False)
+
+
+def parse_experiment_text(text: str) -> tuple[dict, dict]:
+    """(test, experiment) from an /hs/experiment payload; ValueError if it is not one."""
+    data = yaml.safe_load(text)
+    if not isinstance(data, dict) or not {"test", "experiment"} <= set(data):
+        raise ValueError(f"not an {EXPERIMENT_TOPIC} payload (needs 'test' and 'experiment')")
+    return data["test"], data["experiment"]
+
 
 # --- simulated time <-> builtin_interfaces/Time ----------------------------------------------
 NS_PER_S = 1_000_000_000

@@ -63,13 +63,19 @@ def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
 
 
 def ros_args(params: dict[str, object]) -> list[str]:
-    """``--ros-args -p k:=v`` with types the nodes declared (floats stay floats)."""
+    """``--ros-args -p k:=v`` with types the nodes declared (floats stay floats).
+
+    ROS reads a value as YAML, so strings are single-quoted: "" (rcl refuses ``k:=``), "001"
+    or "true" would otherwise arrive as nothing, an int or a bool.
+    """
     out = ["--ros-args"]
     for key, value in params.items():
         if isinstance(value, bool):
             text = "true" if value else "false"
         elif isinstance(value, float):
             text = repr(value)
+        elif isinstance(value, str):
+            text = "'" + value.replace("'", "''") + "'"
         else:
             text = str(value)
         out += ["-p", f"{key}:={text}"]

@@ -8,17 +8,21 @@ differences) and through the three responses. Against the ideal emulator a recor
 emulator test is reproduced exactly.
 
 The PS is driven through the same lifecycle as ``sstp hs-test`` (configure, reset_specimen,
-activate; deactivate at the end) with :class:`sstp_ros.hs_test.LabClient`.
+activate; deactivate at the end) with :class:`sstp_ros.hs_test.LabClient`. The emulator is
+built from the experiment the bag itself carries (/hs/experiment, published by the NS at the
+start of the test) unless ``--config`` names another.
 """
 
 from __future__ import annotations
 
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 from rclpy.serialization import deserialize_message
 
 from sstp_ros import bag
@@ -33,7 +37,7 @@ MATCH_TIMEOUT = 15.0  # s, for the PS's command subscription and measurement pub
 @dataclass(frozen=True)
 class RedriveOptions:
     ps: str = "emulator"  # or "external": a PS node named ``ps`` already runs
-    config: str | None = None  # emulator: experiment YAML (None = the default)
+    config: str | None = None  # emulator: experiment YAML (None = the bag's, else the default)
     ideal: bool = False
     seed: int = 0
     record: Path | None = None  # bag of the re-driven commands and new measurements
@@ -64,6 +68,20 @@ def recorded_test(bag_path: Path) -> tuple[list[tuple[int, bytes]], Measurements
     if not commands:
         raise ValueError(f"{bag_path}: no {c.COMMAND_TOPIC} messages")
     return commands, measurements
+
+
+def recorded_experiment(bag_path: Path) -> tuple[dict, dict] | None:
+    """(test, experiment) of the bag's last /hs/experiment message; None if it has none."""
+    last = None
+    for m in bag.read_messages(bag_path, [c.EXPERIMENT_TOPIC]):
+        last = m
+    if last is None:
+        return None
+    text = deserialize_message(last.data, c.EXPERIMENT_TYPE).data
+    try:
+        return c.parse_experiment_text(text)
+    except ValueError as exc:
+        raise ValueError(f"{bag_path}: {exc}") from None
 
 
 def compare(original: Measurements, new: Measurements) -> dict:
@@ -137,8 +155,15 @@ def redrive(bag_path: Path, opts: RedriveOptions) -> dict:
     commands, original = recorded_test(bag_path)
     env = node_env()
     specs = []
+    tmp = tempfile.TemporaryDirectory(prefix="sstp-redrive-")
+    config = opts.config
+    source = "--config" if config else "default"
+    if opts.ps == "emulator" and not config and (carried := recorded_experiment(bag_path)):
+        config = str(Path(tmp.name) / "experiment.yaml")
+        Path(config).write_text(yaml.safe_dump(carried[1], sort_keys=False))
+        source = f"bag ({c.EXPERIMENT_TOPIC}, test {carried[0].get('test_id')!r})"
     if opts.ps == "emulator":
-        params = {"config": str(opts.config or ""), "ideal": opts.ideal, "seed": opts.seed}
+        params = {"config": str(config or ""), "ideal": opts.ideal, "seed": opts.seed}
         argv = [sys.executable, "-m", "sstp_ros.cli", "node", "ps", *ros_args(params)]
         specs.append(NodeSpec("ps", argv, env))
     writer = bag.BagWriter(opts.record) if opts.record is not None else None
@@ -158,7 +183,9 @@ def redrive(bag_path: Path, opts: RedriveOptions) -> dict:
     finally:
         if writer is not None:
             writer.close()
+        tmp.cleanup()
     result = {"commands": len(commands), "measurements": len(driver.received),
+              "experiment": source if opts.ps == "emulator" else "external PS",
               "steps_per_s": len(commands) / wall_s if wall_s > 0 else None}
     result.update(compare(original, driver.received))
     if opts.record is not None:

@@ -71,6 +71,8 @@ def test_bags_open_with_rosbags_and_mcap_ros2_and_counts_match_steps(finished):
     from mcap_ros2.reader import read_ros2_messages
     from rosbags.highlevel import AnyReader
 
+    from sstp_ros.redrive import recorded_experiment
+
     out, _, _ = finished
     tests = json.loads((out / "campaign.json").read_text())["tests"]
     for t in tests:
@@ -83,6 +85,10 @@ def test_bags_open_with_rosbags_and_mcap_ros2_and_counts_match_steps(finished):
             assert len(msg.position) == 1 and len(msg.effort) == 1
         assert counts["/hs/measurement"] == t["ns"]["steps"] == 3000
         assert counts["/hs/command"] == 3000
+        assert counts["/hs/experiment"] == 1  # this test's, published at its start
+        test, _ = recorded_experiment(path)
+        assert (test["test_id"], test["vp"], test["tp"]) == (f"test_{t['id']:03d}", t["vp"],
+                                                              t["tp"])
         n = sum(1 for _ in read_ros2_messages(str(bag.mcap_path(path)),
                                               topics=["/hs/measurement"]))
         assert n == 3000

@@ -196,6 +196,8 @@ def test_redrive_of_an_ideal_test_reproduces_it(ros_env_vars, tmp_path):
 
     data = yaml.safe_load(DEFAULT_EXPERIMENT.read_text())
     data["simulation"]["duration"] = 2.0
+    # a specimen the default config does not have: only the bag's experiment reproduces it
+    data["specimen"][0]["hs_model"] = {**data["specimen"][0]["hs_model"], "A": 3.0e5}
     config = tmp_path / "experiment.yaml"
     config.write_text(yaml.safe_dump(data))
     cfg = load_experiment(config)
@@ -206,6 +208,12 @@ def test_redrive_of_an_ideal_test_reproduces_it(ros_env_vars, tmp_path):
     names = [e.name for e in cfg.specimen]
     original = tmp_path / "original"
     with bag.BagWriter(original) as out:
+        # what the NS publishes at the start of a test: redrive builds its emulator from it
+        out.add_topic(c.EXPERIMENT_TOPIC, "std_msgs/msg/String",
+                      offered_qos=[bag.qos_dict(durability="transient_local")])
+        text = c.experiment_text(cfg.model_dump(mode="json"), test_id="recorded", vp=VP, tp=TP)
+        out.write(c.EXPERIMENT_TOPIC, bytes(STORE.serialize_cdr(
+            TYPES["std_msgs/msg/String"](data=text), "std_msgs/msg/String")), T0_NS)
         for topic in (c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC):
             out.add_topic(topic, JOINT_STATE, offered_qos=[bag.qos_dict()])
         for k in range(1, hist["command"].shape[1]):
@@ -214,8 +222,9 @@ def test_redrive_of_an_ideal_test_reproduces_it(ros_env_vars, tmp_path):
             out.write(c.MEASUREMENT_TOPIC, joint_state_cdr(
                 k * dt_ns, names, hist["du"][0, k], hist["r"][0, k]), t + 1)
     steps = hist["command"].shape[1] - 1
-    argv = [sys.executable, "-m", "sstp_ros.cli", "redrive", str(original), "--config",
-            str(config), "--ideal", "--record", str(tmp_path / "redriven"), "--json"]
+    # no --config: the bag's experiment (the default config's specimen is different)
+    argv = [sys.executable, "-m", "sstp_ros.cli", "redrive", str(original), "--ideal",
+            "--record", str(tmp_path / "redriven"), "--json"]
     run = subprocess.run(argv, env=ros_env_vars, capture_output=True, text=True,
                          timeout=PROCESS_LIMIT)
     assert run.returncode == 0, run.stderr
@@ -224,6 +233,7 @@ def test_redrive_of_an_ideal_test_reproduces_it(ros_env_vars, tmp_path):
     assert out["commands"] == out["measurements"] == out["compared_steps"] == steps
     assert out["max_abs_diff_du"] == 0.0 and out["max_abs_diff_r"] == 0.0
     assert out["original"] == out["redriven"]
+    assert out["experiment"] == f"bag ({c.EXPERIMENT_TOPIC}, test 'recorded')"
     counts = {t["topic_metadata"]["name"]: t["message_count"]
               for t in bag.load_metadata(tmp_path / "redriven")["topics_with_message_count"]}
     assert counts == {c.COMMAND_TOPIC: steps, c.MEASUREMENT_TOPIC: steps}

@@ -25,6 +25,13 @@ def test_report_of_a_recorded_hs_test_equals_the_live_result(ros_env_vars, tmp_p
     )
     assert run.returncode == 0, run.stderr
     live = json.loads(run.stdout)
+    # the bag carries its experiment (/hs/experiment), enough to rebuild the test
+    from sstp_ros.config import load_experiment, parse_experiment
+    from sstp_ros.redrive import recorded_experiment
+
+    test, experiment = recorded_experiment(bag_dir)
+    assert (test["vp"], test["tp"], test["time_scale"]) == (0.5, 2.0, 0.0)
+    assert parse_experiment(experiment) == load_experiment(cfg)
     rep = subprocess.run(
         [sys.executable, "-m", "sstp_ros.cli", "report", str(bag_dir), "--json"],
         env=ros_env_vars, cwd=ROOT, capture_output=True, text=True, timeout=120,

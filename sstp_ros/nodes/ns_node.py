@@ -26,7 +26,8 @@ Parameters: ``config`` (experiment YAML, "" = default), ``vp``, ``tp``, ``test_i
 ``time_scale``, ``watchdog_timeout`` [s], ``match_timeout`` [s] (wait for the PS endpoints and
 its first answer),
 ``result_file`` (JSON written atomically at the end, "" = none), ``diagnostics_period`` [s].
-Services: ``~/start``, ``~/abort`` (std_srvs/Trigger). Status on /diagnostics.
+Services: ``~/start``, ``~/abort`` (std_srvs/Trigger). Status on /diagnostics; each test it
+starts on /hs/experiment (``contract.experiment_text``).
 """
 
 from __future__ import annotations
@@ -206,6 +207,8 @@ class NSNode(Node):
         self._diag_pub = self.create_publisher(
             c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, c.DIAGNOSTICS_QOS
         )
+        self._experiment_pub = self.create_publisher(c.EXPERIMENT_TYPE, c.EXPERIMENT_TOPIC,
+                                                     c.EXPERIMENT_QOS)
         self.create_subscription(
             c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, self._on_diagnostics, c.DIAGNOSTICS_QOS
         )
@@ -328,6 +331,9 @@ class NSNode(Node):
                                        * c.NS_PER_S)
         self._stop_reason = ""
         self._pending_ns = -1
+        self._experiment_pub.publish(c.EXPERIMENT_TYPE(data=c.experiment_text(
+            cfg.model_dump(mode="json"), test_id=run.test_id, vp=run.vp, tp=run.tp,
+            time_scale=time_scale)))
         self._run = run
         self._thread = threading.Thread(target=self._loop, args=(run,), name="ns-loop",
                                         daemon=True)
