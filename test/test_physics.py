@@ -248,13 +248,19 @@ def test_substructure_from_array_equals_lazy(cfg):
     assert all(from_array[k][0] == lazy[k][0] for k in lazy)
 
 
-def test_monte_carlo_batch_equals_scalar_bit_for_bit(cfg):
-    """The Monte Carlo benchmark's batch path (HS and CS) against one-by-one runs."""
-    rng = np.random.default_rng(3)
-    n = 600
+def _mc_inputs(cfg, n: int, duration: float, seed: int):
+    """n random (Vp, Tp) in the bounds and the config shortened to `duration`."""
+    rng = np.random.default_rng(seed)
     vp, tp = rng.uniform(*cfg.bounds.vp, n), rng.uniform(*cfg.bounds.tp, n)
     short = cfg.model_copy(update={"simulation": cfg.simulation.model_copy(
-        update={"duration": 4.0})})
+        update={"duration": duration})})
+    return short, vp, tp
+
+
+def test_monte_carlo_batch_equals_scalar_bit_for_bit(cfg):
+    """The Monte Carlo benchmark's batch path (HS and CS) against one-by-one runs."""
+    n = 600
+    short, vp, tp = _mc_inputs(cfg, n, duration=4.0, seed=3)
     for model in ("hs", "cs"):
         batch = simulate(short, vp, tp, model).responses
         for i in (0, 17, n - 1):
@@ -267,11 +273,8 @@ def test_monte_carlo_over_worker_processes_gives_the_same_bits(cfg):
     """Split over 3 forked workers (uneven chunks) = one serial batch = one-by-one runs."""
     from sstp_ros.physics.monte_carlo import monte_carlo
 
-    rng = np.random.default_rng(5)
     n = 7
-    vp, tp = rng.uniform(*cfg.bounds.vp, n), rng.uniform(*cfg.bounds.tp, n)
-    short = cfg.model_copy(update={"simulation": cfg.simulation.model_copy(
-        update={"duration": 2.0})})
+    short, vp, tp = _mc_inputs(cfg, n, duration=2.0, seed=5)
     split = monte_carlo(short, vp, tp, workers=3)
     serial = monte_carlo(short, vp, tp, workers=1, chunk=4)
     for model in ("hs", "cs"):

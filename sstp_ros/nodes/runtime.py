@@ -87,13 +87,16 @@ class DataPath:
 
     def _run(self) -> None:
         ctx = self.node.context
-        with contextlib.suppress(ExternalShutdownException, RuntimeError):
+        try:
             while not self._stop.is_set() and ctx.ok():
                 subs = list(self.node.subscriptions)
                 if not subs:
                     time.sleep(self.WAIT_NS * 1e-9)
                     continue
                 self._wait_and_take(subs, ctx)
+        except (ExternalShutdownException, RuntimeError):
+            if ctx.ok() and not self._stop.is_set():
+                raise  # not the shutdown: a fault, whose traceback goes to the node's log
 
     def _wait_and_take(self, subs: list[Subscription], ctx) -> None:
         with contextlib.ExitStack() as held:
