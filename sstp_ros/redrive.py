@@ -148,44 +148,51 @@ class _Driver:
                 spin(timeout_sec=0.05)
 
 
+def _emulator_config(bag_path: Path, config: str | None, tmp: Path) -> tuple[str, str]:
+    """(config path for the emulator PS, where it came from): --config, else the bag's
+    experiment written to `tmp`, else "" (the PS's default)."""
+    if config:
+        return config, "--config"
+    carried = recorded_experiment(bag_path)
+    if carried is None:
+        return "", "default"
+    path = tmp / "experiment.yaml"
+    path.write_text(yaml.safe_dump(carried[1], sort_keys=False))
+    return str(path), f"bag ({c.EXPERIMENT_TOPIC}, test {carried[0].get('test_id')!r})"
+
+
 def redrive(bag_path: Path, opts: RedriveOptions) -> dict:
     """Drive the PS with a bag's commands; the comparison (see :func:`compare`) and counts."""
     if opts.ps not in ("emulator", "external"):
         raise ValueError(f"--ps must be 'emulator' or 'external', got {opts.ps!r}")
     commands, original = recorded_test(bag_path)
-    env = node_env()
-    specs = []
-    tmp = tempfile.TemporaryDirectory(prefix="sstp-redrive-")
-    config = opts.config
-    source = "--config" if config else "default"
-    if opts.ps == "emulator" and not config and (carried := recorded_experiment(bag_path)):
-        config = str(Path(tmp.name) / "experiment.yaml")
-        Path(config).write_text(yaml.safe_dump(carried[1], sort_keys=False))
-        source = f"bag ({c.EXPERIMENT_TOPIC}, test {carried[0].get('test_id')!r})"
-    if opts.ps == "emulator":
-        params = {"config": str(config or ""), "ideal": opts.ideal, "seed": opts.seed}
-        argv = [sys.executable, "-m", "sstp_ros.cli", "node", "ps", *ros_args(params)]
-        specs.append(NodeSpec("ps", argv, env))
-    writer = bag.BagWriter(opts.record) if opts.record is not None else None
-    try:
-        with running_nodes(specs):
-            client = LabClient("redrive")
-            try:
-                driver = _Driver(client, writer)
-                client.prepare_ps()
-                driver.wait_matched()
-                t0 = time.monotonic()
-                driver.run(commands, opts.step_timeout)
-                wall_s = time.monotonic() - t0
-            finally:
-                client.deactivate_ps()
-                client.close()
-    finally:
-        if writer is not None:
-            writer.close()
-        tmp.cleanup()
+    env = node_env()  # also gives this process (the LabClient) its domain when none is set
+    with tempfile.TemporaryDirectory(prefix="sstp-redrive-") as tmp:
+        specs, source = [], "external PS"
+        if opts.ps == "emulator":
+            config, source = _emulator_config(bag_path, opts.config, Path(tmp))
+            params = {"config": config, "ideal": opts.ideal, "seed": opts.seed}
+            argv = [sys.executable, "-m", "sstp_ros.cli", "node", "ps", *ros_args(params)]
+            specs.append(NodeSpec("ps", argv, env))
+        writer = bag.BagWriter(opts.record) if opts.record is not None else None
+        try:
+            with running_nodes(specs):
+                client = LabClient("redrive")
+                try:
+                    driver = _Driver(client, writer)
+                    client.prepare_ps()
+                    driver.wait_matched()
+                    t0 = time.monotonic()
+                    driver.run(commands, opts.step_timeout)
+                    wall_s = time.monotonic() - t0
+                finally:
+                    client.deactivate_ps()
+                    client.close()
+        finally:
+            if writer is not None:
+                writer.close()
     result = {"commands": len(commands), "measurements": len(driver.received),
-              "experiment": source if opts.ps == "emulator" else "external PS",
+              "experiment": source,
               "steps_per_s": len(commands) / wall_s if wall_s > 0 else None}
     result.update(compare(original, driver.received))
     if opts.record is not None:
