@@ -3,7 +3,9 @@
 Validates the campaign first (nothing starts on bad input), then starts the NS, the PS
 emulator (unless an external PS is used), the recorder (per-test bags) and the supervisor as
 separate processes on their own ROS_DOMAIN_ID, relays the supervisor's progress lines, and
-stops every process it started, by PID, whatever happens.
+stops every process it started, by PID, whatever happens. A real-time campaign
+(``time_scale > 0``) gives NS and PS the real-time settings of ``sstp hs-test``
+(``realtime.launcher_env``).
 
 It also keeps the PS emulator alive for the supervisor's retries: a PS process that exits
 (crash, SIGKILL) or that the supervisor asks to restart (``<out>/restart_ps``) is started
@@ -21,6 +23,7 @@ import yaml
 
 from sstp_ros.campaign import load_campaign
 from sstp_ros.hs_test import node_env, ros_args
+from sstp_ros.nodes.realtime import launcher_env
 from sstp_ros.processes import (
     NodeSpec,
     NodeStartError,
@@ -52,13 +55,14 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     env = node_env()
     node = [sys.executable, "-m", "sstp_ros.cli", "node"]
     specs = [
-        NodeSpec("ns", [*node, "ns", *ros_args({"config": str(experiment)})], env,
-                 ready_name="ns_integrator"),
+        NodeSpec("ns", [*node, "ns", *ros_args({"config": str(experiment)})],
+                 {**env, **launcher_env("ns", time_scale)}, ready_name="ns_integrator"),
         NodeSpec("recorder", [*node, "recorder", "--idle"], env),
     ]
     if ps == "emulator":
         ps_params = {"config": str(experiment), "ideal": ccfg.hs.ideal, "seed": 0}
-        specs.insert(1, NodeSpec("ps", [*node, "ps", *ros_args(ps_params)], env))
+        specs.insert(1, NodeSpec("ps", [*node, "ps", *ros_args(ps_params)],
+                                 {**env, **launcher_env("ps", time_scale)}))
     supervisor = [*node, "supervisor", "--campaign", str(Path(config).resolve()),
                   "--experiment", str(experiment.resolve()), "--out", str(out.resolve()),
                   "--time-scale", repr(float(time_scale)),

@@ -20,7 +20,9 @@ watchdog (a 20 ms timer) aborts when the pending command stays unanswered for
 The experiment's ``compensation`` section configures the delay compensator; the final
 summary (``/diagnostics`` and ``result_file``) carries the RTHS tracking criteria J1-J3 of
 target vs measured displacement. ``SSTP_RT_CPU`` / ``SSTP_RT_FIFO`` (see
-:mod:`sstp_ros.nodes.realtime`) pin the process and ask for SCHED_FIFO.
+:mod:`sstp_ros.nodes.realtime`) pin the process and ask for SCHED_FIFO;
+``SSTP_RT_CPU_LATENCY_US`` is the CPU wake-up latency it holds while a test runs;
+``SSTP_TRACE_MARKER`` an ftrace marker file where it writes each late step.
 
 Parameters: ``config`` (experiment YAML, "" = default), ``vp``, ``tp``, ``test_id``,
 ``time_scale``, ``watchdog_timeout`` [s], ``match_timeout`` [s] (wait for the PS endpoints and
@@ -114,6 +116,7 @@ class _Run:
         self.abort_info: dict[str, float] = {}
         self.rt_notes: list[str] = list(realtime.NOTES)
         self.rt = dict(realtime.APPLIED)
+        self.marker = None  # kernel trace marker file: each late step is written there
 
     def prepare(self) -> None:
         """Next command into the message buffer: target -> compensator -> command."""
@@ -130,6 +133,10 @@ class _Run:
             self.t0 = t_arrival - self.period_ns
         elif self.period_ns and t_arrival > self.t0 + (i + 1) * self.period_ns:
             self.late += 1
+            if self.marker is not None:
+                self.marker.write(f"sstp late step {i + 1} send {self.t_send} "
+                                  f"arrival {t_arrival} deadline "
+                                  f"{self.t0 + (i + 1) * self.period_ns}\n")
         self.comp.observe(self.buf.position, du)
         self.tracking.update(self.target, du)
         self.tracker.update(du, r)
@@ -226,6 +233,7 @@ class NSNode(Node):
         self._stop_reason = ""  # set by abort / PS trip / watchdog, read by the stepping side
         self._watchdog_ns = 0
         self._first_timeout_ns = 0
+        self._trace_marker = realtime.trace_marker()
 
     # --- executor thread ----------------------------------------------------------------------
     def _on_measurement(self, msg: c.JointState) -> None:
@@ -334,6 +342,7 @@ class NSNode(Node):
         self._experiment_pub.publish(c.EXPERIMENT_TYPE(data=c.experiment_text(
             cfg.model_dump(mode="json"), test_id=run.test_id, vp=run.vp, tp=run.tp,
             time_scale=time_scale)))
+        run.marker = self._trace_marker
         self._run = run
         self._thread = threading.Thread(target=self._loop, args=(run,), name="ns-loop",
                                         daemon=True)
@@ -354,6 +363,8 @@ class NSNode(Node):
         """Wait for the PS and send step 1; the measurement callback steps the test from there."""
         self.report()
         runtime.pause_gc()
+        realtime.hold_cpu_latency()  # if asked for: no CPU halts between the halves of a step
+        run.rt, run.rt_notes = dict(realtime.APPLIED), list(realtime.NOTES)
         reason = None
         try:
             if not self._wait_for_ps(self._first_timeout_ns * 1e-9):
@@ -391,6 +402,7 @@ class NSNode(Node):
             reason = reason or ("" if run.ns.done else self._stop_reason or "stopped")
             run.state, run.reason = ("aborted", reason) if reason else ("done", "")
         runtime.resume_gc()
+        realtime.release_cpu_latency()
         self._write_result(run)
         self.report()
         log = self.get_logger()
