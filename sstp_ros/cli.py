@@ -136,7 +136,8 @@ HS_FIGURES = ("steps", "late_steps", "late_fraction", "steps_per_s", "latency_p5
 
 
 def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
-    """Run one test over DDS and print it; exit 1 with the reason when it did not complete.
+    """Run one test over DDS and print it; exit 1 with the reason when it did not complete
+    or its bag (``--record``) lost samples.
 
     ``bench`` prints only the loop figures; otherwise the responses as ``simulate`` does.
     """
@@ -149,22 +150,25 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
         return 2
     out = {"ok": result["ok"], "reason": result.get("reason", "")}
     keys = HS_FIGURES
+    record_keys = ("bag", "bag_commands", "bag_measurements", "bag_complete", "bag_note")
     if bench:
         out.update(dt=cfg.simulation.dt, time_scale=opts.time_scale)
-        keys += ("bag",)
+        keys += record_keys
     else:
         out.update({k: result[k] for k in ("peak_du", "peak_r", "energy") if k in result})
         out.update(_test_settings(cfg, opts.vp, opts.tp, "hs"), test_id=result.get("test_id"),
                    time_scale=opts.time_scale, ideal=opts.ideal)
-        keys += ("step", "abort_monotonic_s", "unanswered_s", "silence_s", "bag",
+        keys += ("step", "abort_monotonic_s", "unanswered_s", "silence_s", *record_keys,
                  "compensation", "J1_delay_ms", "J2_rms_pct", "J3_peak_pct")
-    keys += ("rt_cpu", "rt_fifo_priority", "rt_main_thread_priority", "rt_notes")
+    keys += ("rt_cpu", "rt_fifo_priority", "rt_main_thread_priority", "rt_cpu_latency_us",
+             "rt_notes")
     out.update({k: result[k] for k in keys if k in result})
     _print(out, as_json)
     if not out["ok"]:
         print(f"sstp: HS test failed: {out['reason']}", file=sys.stderr)
-        return 1
-    return 0
+    if out.get("bag_note"):  # the record asked for is not whole: not a success either
+        print(f"sstp: incomplete bag: {out['bag_note']}", file=sys.stderr)
+    return 0 if out["ok"] and not out.get("bag_note") else 1
 
 
 def cmd_hs_test(args) -> int:

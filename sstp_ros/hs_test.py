@@ -284,4 +284,28 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
                 client.close()
     if opts.record:  # closed by the recorder on SIGINT when running_nodes stopped it
         result["bag"] = str(opts.record)
+        result.update(recorded_streams(opts.record, int(result.get("step") or 0)))
     return result
+
+
+def recorded_streams(bag_dir: Path, steps: int) -> dict[str, object]:
+    """How much of the two HS streams the bag holds, against the ``steps`` the NS closed.
+
+    The recorder never back-pressures the loop, so one that falls behind by more than its
+    queue loses samples; a bag that did says so here rather than passing for a full record.
+    """
+    from sstp_ros import bag
+
+    try:
+        topics = bag.load_metadata(bag_dir)["topics_with_message_count"]
+    except (OSError, KeyError, TypeError) as exc:
+        return {"bag_complete": False, "bag_note": f"no readable metadata.yaml in {bag_dir} "
+                                                    f"({exc})"}
+    counts = {t["topic_metadata"]["name"]: int(t["message_count"]) for t in topics}
+    out: dict[str, object] = {"bag_commands": counts.get(c.COMMAND_TOPIC, 0),
+                              "bag_measurements": counts.get(c.MEASUREMENT_TOPIC, 0)}
+    out["bag_complete"] = min(out["bag_commands"], out["bag_measurements"]) >= steps
+    if not out["bag_complete"]:
+        out["bag_note"] = (f"recorder lost samples: {out['bag_commands']} commands and "
+                           f"{out['bag_measurements']} measurements recorded for {steps} steps")
+    return out

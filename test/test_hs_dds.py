@@ -137,6 +137,9 @@ def test_real_time_short_test_completes(ros_env_vars, tmp_path):
                            "--tp", str(TP), "--time-scale", "1", *RELAXED)
     assert rc == 0, err
     assert out["ok"] and out["step"] == out["steps"] == 400
+    # the NS held the 0 us CPU latency request for the test, or says why it could not
+    assert (out.get("rt_cpu_latency_us") == 0
+            or "SSTP_RT_CPU_LATENCY_US" in out.get("rt_notes", "")), out
     print(f"real time dt = 5 ms: late fraction {out['late_fraction']:.4f}, jitter p99 "
           f"{out['jitter_p99_ms']:.3f} ms, latency p99 {out['latency_p99_ms']:.3f} ms")
 
@@ -157,3 +160,27 @@ def test_bad_input_names_the_key_and_starts_nothing(tmp_path):
         assert run.returncode == 2, (key, run.stderr)
         assert key in run.stderr, (key, run.stderr)
         assert not pid_file.exists()
+
+
+def test_a_bag_that_lost_samples_says_so(tmp_path):
+    from sstp_ros import bag
+    from sstp_ros import contract as c
+    from sstp_ros.hs_test import recorded_streams
+
+    whole, short = tmp_path / "whole", tmp_path / "short"
+    for bag_dir, n_measurements in ((whole, 5), (short, 3)):
+        with bag.BagWriter(bag_dir) as out:
+            out.add_topic(c.COMMAND_TOPIC, "sensor_msgs/msg/JointState")
+            out.add_topic(c.MEASUREMENT_TOPIC, "sensor_msgs/msg/JointState")
+            for k in range(5):
+                out.write(c.COMMAND_TOPIC, b"\0" * 8, k + 1)
+            for k in range(n_measurements):
+                out.write(c.MEASUREMENT_TOPIC, b"\0" * 8, k + 1)
+    assert recorded_streams(whole, 5) == {"bag_commands": 5, "bag_measurements": 5,
+                                          "bag_complete": True}
+    lost = recorded_streams(short, 5)
+    assert not lost["bag_complete"]
+    assert lost["bag_note"] == ("recorder lost samples: 5 commands and 3 measurements recorded "
+                                "for 5 steps")
+    missing = recorded_streams(tmp_path / "never_closed", 5)
+    assert not missing["bag_complete"] and "never_closed" in missing["bag_note"]

@@ -25,6 +25,7 @@ def test_report_of_a_recorded_hs_test_equals_the_live_result(ros_env_vars, tmp_p
     )
     assert run.returncode == 0, run.stderr
     live = json.loads(run.stdout)
+    assert live["bag_complete"] and live["bag_commands"] == live["bag_measurements"] == 3000
     # the bag carries its experiment (/hs/experiment), enough to rebuild the test
     from sstp_ros.config import load_experiment, parse_experiment
     from sstp_ros.redrive import recorded_experiment
