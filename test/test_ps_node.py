@@ -217,6 +217,66 @@ def test_impossible_transitions_are_refused_and_the_ps_lives(launch_ps, client):
 
 
 @pytest.mark.ros
+def test_simultaneous_trips_and_deactivate_leave_one_clean_deactivation(ros_domain_id):
+    """The data path trips while the main thread trips (a timer) or serves a deactivate.
+
+    rclpy's state machine is not thread-safe: without ``LifecycleGuard`` the second of two
+    simultaneous trips raised RCLError in 300 races of 300 (it would end that thread). Here
+    the node runs in this process so that the threads can be lined up on a barrier, on a
+    domain of its own: rclpy never destroys a LifecycleNode's lifecycle services, so they
+    outlive the node in this process and would answer (never) the next tests' requests.
+    """
+    import os
+    import threading
+
+    from lifecycle_msgs.srv import ChangeState
+    from rclpy.context import Context
+
+    from sstp_ros import ros_env
+    from sstp_ros.nodes.ps_node import PSNode
+
+    own_domain = ros_env.domain_id_for(os.getpid() + 50)
+    assert own_domain != ros_domain_id
+    context = Context()
+    rclpy.init(context=context, domain_id=own_domain)
+    node = PSNode(model_factory=lambda params: SpringPS(), context=context)
+    try:
+        node.trigger_configure()
+        errors: list[str] = []
+        deactivate = ChangeState.Request()
+        deactivate.transition.id = Transition.TRANSITION_DEACTIVATE
+        racers = {
+            "trip": lambda: node._trip("bad command (data path)"),
+            "trip again": lambda: node._trip("second commander (timer)"),
+            "service": lambda: node._service_change_state.callback(
+                deactivate, ChangeState.Response()),
+        }
+        for first, second in (("trip", "trip again"), ("trip", "service")) * 50:
+            node.trigger_activate()
+            barrier = threading.Barrier(2)
+
+            def race(name: str, barrier=barrier) -> None:
+                barrier.wait()
+                try:
+                    racers[name]()
+                except Exception as exc:  # noqa: BLE001 - any escape is the failure
+                    errors.append(f"{name}: {exc!r}")
+
+            threads = [threading.Thread(target=race, args=(n,)) for n in (first, second)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join(timeout=WAIT)
+            assert node._state_machine.current_state[1] == "inactive"
+            assert not node._active and node.model.held
+        assert errors == []
+    finally:
+        node.hs_node.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.mark.ros
 def test_reconfigured_ps_serves_commands_again(launch_ps, client):
     """cleanup destroys the data-path subscription and configure makes a new one: the
     data-path thread must pick the new one up (it waits on the current subscriptions)."""

@@ -28,7 +28,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
-from sstp_ros.nodes.lifecycle_guard import refuse_invalid_transitions
+from sstp_ros.nodes.lifecycle_guard import LifecycleGuard
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
@@ -101,7 +101,7 @@ class ActuatorNode(LifecycleNode):
 
     def __init__(self, hardware: ActuatorHardware, **kwargs) -> None:
         super().__init__(c.PS_NODE_NAME, **kwargs)
-        refuse_invalid_transitions(self)  # a wrong request is answered, never fatal
+        self.lifecycle = LifecycleGuard(self)  # one transition at a time; wrong ones refused
         self.hw = hardware
         for name, default in (("actuator_ids", ["act1"]), ("stroke", 0.25),
                               ("velocity_limit", 2.0), ("force_limit", 1e5),
@@ -215,13 +215,14 @@ class ActuatorNode(LifecycleNode):
         return None
 
     def trip(self, reason: str) -> None:
-        """Hold at once, then leave ACTIVE (deactivate) and report the reason as ERROR."""
+        """Hold at once, then leave ACTIVE (deactivate, once, whichever thread trips first)
+        and report the reason as ERROR."""
         self.active = False
         self.hw.hold()
         self.refused += 1
         self.reason = reason
         self.get_logger().error(f"trip: {reason}")
-        self.trigger_deactivate()
+        self.lifecycle.deactivate_if_active()
         self.report(c.ERROR, f"tripped: {reason}")
 
     def check_ns_alive(self) -> None:

@@ -34,7 +34,7 @@ from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
 from sstp_ros.nodes import runtime
-from sstp_ros.nodes.lifecycle_guard import refuse_invalid_transitions
+from sstp_ros.nodes.lifecycle_guard import LifecycleGuard
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
@@ -96,7 +96,7 @@ class PSNode(LifecycleNode):
 
     def __init__(self, *, model_factory: ModelFactory | None = None, **kwargs) -> None:
         super().__init__(c.PS_NODE_NAME, **kwargs)
-        refuse_invalid_transitions(self)  # a wrong request is answered, never fatal
+        self._lifecycle = LifecycleGuard(self)  # one transition at a time; wrong ones refused
         self._factory_override = model_factory
         self.declare_parameter("config", "")
         self.declare_parameter("ideal", False)
@@ -247,12 +247,13 @@ class PSNode(LifecycleNode):
         self._applied += 1
 
     def _trip(self, reason: str) -> None:
-        """Leave ACTIVE for the safe state and say why (logged and on /diagnostics)."""
+        """Hold at once, leave ACTIVE and say why (logged and on /diagnostics); from any
+        thread (the data path or a timer), any number of times: one deactivation."""
         self._refused += 1
         self._reason = reason
-        self._active = False
+        self._safe_state()
         self.get_logger().error(f"trip: {reason}")
-        self.trigger_deactivate()
+        self._lifecycle.deactivate_if_active()
         self.report(c.ERROR, f"tripped: {reason}")
 
     def _check_ns_alive(self) -> None:
