@@ -321,8 +321,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--ps", choices=("emulator", "external"), default="emulator",
                     help="start the PS emulator (from the bag's /hs/experiment, or --config), "
                          "or use a PS node that already runs")
-    sp.add_argument("--ideal", action="store_true", help="emulator: ideal actuator, no noise")
-    sp.add_argument("--seed", type=int, default=0, help="emulator: sensor-noise seed")
+    sp.add_argument("--ideal", action=argparse.BooleanOptionalAction, default=None,
+                    help="emulator: ideal actuator, no noise (default: as the recorded PS "
+                         "reported on /diagnostics, else not ideal)")
+    sp.add_argument("--seed", type=int, default=None,
+                    help="emulator: sensor-noise seed (default: as the recorded PS reported, "
+                         "else 0)")
     sp.add_argument("--record", default=None, help="write the re-driven stream to this bag")
     sp.add_argument("--step-timeout", type=float, default=5.0,
                     help="give up when a command is unanswered this long [s]")

@@ -34,6 +34,8 @@ MEASUREMENT_TYPE = JointState
 EXPERIMENT_TYPE = String
 
 PS_NODE_NAME = "ps"
+#: Name of the PS's DiagnosticStatus on /diagnostics (the NS watches it for trips).
+PS_STATUS_NAME = f"{PS_NODE_NAME}: actuator"
 PS_CHANGE_STATE_SERVICE = f"/{PS_NODE_NAME}/change_state"
 PS_GET_STATE_SERVICE = f"/{PS_NODE_NAME}/get_state"
 PS_RESET_SPECIMEN_SERVICE = f"/{PS_NODE_NAME}/reset_specimen"

@@ -10,7 +10,8 @@ emulator test is reproduced exactly.
 The PS is driven through the same lifecycle as ``sstp hs-test`` (configure, reset_specimen,
 activate; deactivate at the end) with :class:`sstp_ros.hs_test.LabClient`. The emulator is
 built from the experiment the bag itself carries (/hs/experiment, published by the NS at the
-start of the test) unless ``--config`` names another.
+start of the test) unless ``--config`` names another, with the noise seed and ideal flag the
+recorded PS reported on /diagnostics unless ``--seed`` / ``--ideal`` are given.
 """
 
 from __future__ import annotations
@@ -38,8 +39,8 @@ MATCH_TIMEOUT = 15.0  # s, for the PS's command subscription and measurement pub
 class RedriveOptions:
     ps: str = "emulator"  # or "external": a PS node named ``ps`` already runs
     config: str | None = None  # emulator: experiment YAML (None = the bag's, else the default)
-    ideal: bool = False
-    seed: int = 0
+    ideal: bool | None = None  # emulator: None = as the recorded PS reported, else False
+    seed: int | None = None  # emulator noise seed: None = as the recorded PS reported, else 0
     record: Path | None = None  # bag of the re-driven commands and new measurements
     step_timeout: float = 5.0
 
@@ -82,6 +83,28 @@ def recorded_experiment(bag_path: Path) -> tuple[dict, dict] | None:
         return c.parse_experiment_text(text)
     except ValueError as exc:
         raise ValueError(f"{bag_path}: {exc}") from None
+
+
+def recorded_ps_settings(bag_path: Path) -> dict[str, object]:
+    """The ``seed`` and ``ideal`` the recorded PS reported on /diagnostics during the test
+    (the first report from its first command on, else its last one before); {} if none."""
+    first_command = next(iter(bag.read_messages(bag_path, [c.COMMAND_TOPIC])), None)
+    start = first_command.log_time_ns if first_command is not None else 0
+    before: dict[str, object] = {}
+    for m in bag.read_messages(bag_path, [c.DIAGNOSTICS_TOPIC]):
+        for status in deserialize_message(m.data, c.DiagnosticArray).status:
+            values = c.diagnostic_values(status)
+            if status.name != c.PS_STATUS_NAME or "seed" not in values:
+                continue
+            try:
+                found = {"seed": int(values["seed"]), "ideal": values.get("ideal") == "True"}
+            except ValueError:
+                raise ValueError(f"{bag_path}: /diagnostics: PS seed {values['seed']!r} "
+                                 "is not an integer") from None
+            if m.log_time_ns >= start:
+                return found
+            before = found
+    return before
 
 
 def compare(original: Measurements, new: Measurements) -> dict:
@@ -161,6 +184,21 @@ def _emulator_config(bag_path: Path, config: str | None, tmp: Path) -> tuple[str
     return str(path), f"bag ({c.EXPERIMENT_TOPIC}, test {carried[0].get('test_id')!r})"
 
 
+def _emulator_settings(bag_path: Path, opts: RedriveOptions) -> dict[str, object]:
+    """seed and ideal for the emulator PS: the options, else what the recorded PS reported,
+    else 0 / False; ``settings_from`` says which."""
+    recorded = recorded_ps_settings(bag_path)
+    seed = opts.seed if opts.seed is not None else recorded.get("seed", 0)
+    ideal = opts.ideal if opts.ideal is not None else recorded.get("ideal", False)
+    if opts.seed is not None and opts.ideal is not None:
+        source = "options"
+    elif recorded:
+        source = f"bag ({c.DIAGNOSTICS_TOPIC}, PS status)"
+    else:
+        source = "defaults (the bag has no PS status with a seed)"
+    return {"seed": seed, "ideal": ideal, "settings_from": source}
+
+
 def redrive(bag_path: Path, opts: RedriveOptions) -> dict:
     """Drive the PS with a bag's commands; the comparison (see :func:`compare`) and counts."""
     if opts.ps not in ("emulator", "external"):
@@ -169,9 +207,11 @@ def redrive(bag_path: Path, opts: RedriveOptions) -> dict:
     env = node_env()  # also gives this process (the LabClient) its domain when none is set
     with tempfile.TemporaryDirectory(prefix="sstp-redrive-") as tmp:
         specs, source = [], "external PS"
+        settings: dict[str, object] = {}
         if opts.ps == "emulator":
             config, source = _emulator_config(bag_path, opts.config, Path(tmp))
-            params = {"config": config, "ideal": opts.ideal, "seed": opts.seed}
+            settings = _emulator_settings(bag_path, opts)
+            params = {"config": config, "ideal": settings["ideal"], "seed": settings["seed"]}
             argv = [sys.executable, "-m", "sstp_ros.cli", "node", "ps", *ros_args(params)]
             specs.append(NodeSpec("ps", argv, env))
         writer = bag.BagWriter(opts.record) if opts.record is not None else None
@@ -192,7 +232,7 @@ def redrive(bag_path: Path, opts: RedriveOptions) -> dict:
             if writer is not None:
                 writer.close()
     result = {"commands": len(commands), "measurements": len(driver.received),
-              "experiment": source,
+              "experiment": source, **settings,
               "steps_per_s": len(commands) / wall_s if wall_s > 0 else None}
     result.update(compare(original, driver.received))
     if opts.record is not None:

@@ -237,3 +237,37 @@ def test_redrive_of_an_ideal_test_reproduces_it(ros_env_vars, tmp_path):
     counts = {t["topic_metadata"]["name"]: t["message_count"]
               for t in bag.load_metadata(tmp_path / "redriven")["topics_with_message_count"]}
     assert counts == {c.COMMAND_TOPIC: steps, c.MEASUREMENT_TOPIC: steps}
+
+
+@pytest.mark.ros
+def test_redrive_of_a_noisy_emulated_test_reproduces_it_with_the_recorded_seed(ros_env_vars,
+                                                                              tmp_path):
+    """A lab-model test (actuator lag, sensor noise, seed 7) recorded over DDS: redrive takes
+    the seed from the PS's /diagnostics in the bag; with another seed the noise differs."""
+    data = yaml.safe_load((Path(__file__).parents[1] / "config/structure_2dof.yaml").read_text())
+    data["simulation"]["duration"] = 2.0
+    config = tmp_path / "experiment.yaml"
+    config.write_text(yaml.safe_dump(data))
+    recorded = tmp_path / "recorded"
+    cli = [sys.executable, "-m", "sstp_ros.cli"]
+    run = subprocess.run([*cli, "hs-test", "--vp", str(VP), "--tp", str(TP), "--config",
+                          str(config), "--seed", "7", "--record", str(recorded),
+                          "--watchdog-timeout", "2", "--json"],
+                         env=ros_env_vars, capture_output=True, text=True, timeout=PROCESS_LIMIT)
+    assert run.returncode == 0, run.stderr
+
+    def redrive(*extra: str) -> dict:
+        done = subprocess.run([*cli, "redrive", str(recorded), "--json", *extra],
+                              env=ros_env_vars, capture_output=True, text=True,
+                              timeout=PROCESS_LIMIT)
+        assert done.returncode == 0, done.stderr
+        return json.loads(done.stdout.splitlines()[-1])
+
+    same = redrive()
+    assert (same["seed"], same["ideal"]) == (7, False)
+    assert same["settings_from"].startswith("bag (/diagnostics")
+    assert same["compared_steps"] == 2000
+    assert same["max_abs_diff_du"] == 0.0 and same["max_abs_diff_r"] == 0.0
+    other = redrive("--seed", "0")
+    assert other["seed"] == 0 and other["compared_steps"] == 2000
+    assert other["max_abs_diff_r"] > 0.0  # the noise of seed 0 is not the noise of seed 7

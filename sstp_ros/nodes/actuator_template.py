@@ -251,7 +251,7 @@ class ActuatorNode(LifecycleNode):
         """One ``ps: actuator`` status on /diagnostics (an ERROR makes the NS abort)."""
         values = {"state": self.state, "applied": self.applied, "refused": self.refused,
                   "last_stamp_ns": self.last_ns, "reason": self.reason}
-        status = c.diagnostic_status(f"{c.PS_NODE_NAME}: actuator", level, message, values,
+        status = c.diagnostic_status(c.PS_STATUS_NAME, level, message, values,
                                      hardware_id=",".join(self.ids))
         self.diag.publish(c.diagnostic_array([status], self.get_clock().now().to_msg()))
 

@@ -57,7 +57,6 @@ from sstp_ros.physics.tracking import TrackingRecorder
 
 NS_NODE_NAME = "ns_integrator"
 STATUS_NAME = f"{NS_NODE_NAME}: test"
-PS_STATUS_NAME = f"{c.PS_NODE_NAME}: actuator"
 
 
 def check_test_inputs(cfg: ExperimentConfig, vp: float | None, tp: float | None) -> int:
@@ -302,7 +301,7 @@ class NSNode(Node):
         if self._run is None or self._run.state != "running":
             return
         for status in msg.status:
-            if status.name == PS_STATUS_NAME and c.diagnostic_level(status) == c.ERROR:
+            if status.name == c.PS_STATUS_NAME and c.diagnostic_level(status) == c.ERROR:
                 reason = c.diagnostic_values(status).get("reason") or status.message
                 self._stop(f"PS tripped: {reason}")
 

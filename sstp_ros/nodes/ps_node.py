@@ -107,6 +107,7 @@ class PSNode(LifecycleNode):
         self.declare_parameter("diagnostics_period", 1.0)
 
         self.model: PSModel | None = None
+        self._model_params: PSModelParams | None = None  # what the model was built/reset with
         self._active = False
         self._state_label = "unconfigured"
         self._ids: list[str] = []
@@ -161,6 +162,7 @@ class PSNode(LifecycleNode):
             self.report(c.ERROR, f"configure failed: {exc}")
             return FAILURE
         self.model, self._ids, self._m = model, ids, len(ids)
+        self._model_params = params
         self._ns_timeout_ns = round(float(p("ns_timeout").value) * c.NS_PER_S)
         self._max_age_ns = round(float(p("max_command_age").value) * c.NS_PER_S)
         self._buf = c.JointStateBuffer(ids, effort=True)
@@ -298,7 +300,10 @@ class PSNode(LifecycleNode):
             response.success, response.message = False, "refused while active; deactivate first"
         else:
             # the current `seed` parameter: a supervisor seeds every test's noise this way
-            self.model.reset(seed=int(self.get_parameter("seed").value))
+            seed = int(self.get_parameter("seed").value)
+            self.model.reset(seed=seed)
+            self._model_params = PSModelParams(self._model_params.config,
+                                               self._model_params.ideal, seed)
             self._reason = ""
             self._applied = 0
             response.success, response.message = True, "specimen reset"
@@ -321,7 +326,7 @@ class PSNode(LifecycleNode):
             if entity is not None:
                 destroy(entity)
         self._sub = self._pub = self._watchdog = None
-        self.model = None
+        self.model = self._model_params = None
         self._buf = None
 
     def _set_state(self, label: str, message: str) -> None:
@@ -329,20 +334,19 @@ class PSNode(LifecycleNode):
         self.report(c.OK if label in ("inactive", "active") else c.WARN, message)
 
     def report(self, level: int, message: str) -> None:
-        """Publish one status on /diagnostics (state, counters, last stamp, last reason)."""
-        status = c.diagnostic_status(
-            f"{c.PS_NODE_NAME}: actuator",
-            level,
-            message,
-            {
-                "state": self._state_label,
-                "applied": self._applied,
-                "refused": self._refused,
-                "last_stamp_ns": self._last_ns,
-                "reason": self._reason,
-            },
-            hardware_id=",".join(self._ids),
-        )
+        """Publish one status on /diagnostics (state, counters, last stamp, last reason, and
+        the model's ``seed`` and ``ideal``: a bag of the test then says how to rebuild it)."""
+        values: dict[str, object] = {
+            "state": self._state_label,
+            "applied": self._applied,
+            "refused": self._refused,
+            "last_stamp_ns": self._last_ns,
+            "reason": self._reason,
+        }
+        if self._model_params is not None:
+            values.update(seed=self._model_params.seed, ideal=self._model_params.ideal)
+        status = c.diagnostic_status(c.PS_STATUS_NAME, level, message, values,
+                                     hardware_id=",".join(self._ids))
         self._diag_pub.publish(c.diagnostic_array([status], self.get_clock().now().to_msg()))
 
 

@@ -23,7 +23,7 @@ from sstp_ros.hs_test import LabClient, ros_args
 from sstp_ros.nodes.ns_node import NS_NODE_NAME, STATUS_NAME
 from sstp_ros.processes import NodeSpec, pid_alive, running_nodes, stop_node
 
-PS_STATUS = f"{c.PS_NODE_NAME}: actuator"
+PS_STATUS = c.PS_STATUS_NAME
 
 
 def _running_step(obs: Observer, test_id: str | None = None) -> int:
