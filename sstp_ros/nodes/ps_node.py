@@ -24,7 +24,7 @@ import importlib
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -302,8 +302,7 @@ class PSNode(LifecycleNode):
             # the current `seed` parameter: a supervisor seeds every test's noise this way
             seed = int(self.get_parameter("seed").value)
             self.model.reset(seed=seed)
-            self._model_params = PSModelParams(self._model_params.config,
-                                               self._model_params.ideal, seed)
+            self._model_params = replace(self._model_params, seed=seed)
             self._reason = ""
             self._applied = 0
             response.success, response.message = True, "specimen reset"

@@ -91,8 +91,8 @@ def hold_cpu_latency() -> None:
     idle vCPU halts, and ftrace showed the hypervisor taking 1-10 ms to run it again for such
     a wake-up: most late 1 kHz steps were that (bench/late_steps.py). With 0 us the idle loop
     polls instead of halting (cpuidle's POLL state): late steps fell ~3x, jitter p99 from
-    ~0.6 to ~0.02 ms, and lock-step runs ~2x faster (docs/performance.md). The cost is idle
-    CPUs spinning while it is held.
+    ~0.6 to 0.01-0.1 ms in most runs, and lock-step runs ~2x faster (docs/performance.md).
+    The cost is idle CPUs spinning while it is held.
     """
     global _latency_fd
     text = os.environ.get("SSTP_RT_CPU_LATENCY_US", "")
@@ -127,8 +127,8 @@ def launcher_env(role: str, time_scale: float) -> dict[str, str]:
     always: the NS asks for a 0 us CPU wake-up latency while a test runs (lock-step steps
     twice as fast with it: each step is two cross-CPU wake-ups).
 
-    ``SSTP_RT=0`` disables all of it, ``SSTP_RT=all`` pins and raises lock-step runs too (3x
-    faster again, but a recorder at normal priority then falls behind and loses samples);
+    ``SSTP_RT=0`` disables all of it, ``SSTP_RT=all`` pins and raises lock-step runs too
+    (faster still, but a recorder at normal priority then falls behind and loses samples);
     ``SSTP_RT_FIFO`` and ``SSTP_RT_CPU_LATENCY_US``, when set, override the defaults
     (``SSTP_RT_CPU_LATENCY_US=`` for no latency request).
     """
