@@ -12,6 +12,8 @@ Crash safety: a chunk is written and flushed to the OS once it holds ``chunk_siz
 is ``flush_period`` old, so a SIGKILL loses at most the chunk in progress. Such a file has no
 summary or footer: :func:`read_messages` with ``tolerant=True`` streams it up to its last
 complete chunk, and :func:`reindex` rewrites it as a complete bag (like ``ros2 bag reindex``).
+A strict read of such a bag raises :class:`UnclosedBagError`, which names ``sstp reindex``;
+anything else that is not a readable bag raises :class:`BagError` naming the path.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from sstp_ros import msg_definitions
+from sstp_ros.errors import InputError
 
 ROS_DISTRO = "jazzy"
 METADATA_VERSION = 9
@@ -46,7 +49,10 @@ DEFAULT_CHUNK_SIZE = 64 * 1024
 #: Slow topics (/diagnostics at 1 Hz) would otherwise sit in an unwritten chunk for minutes.
 DEFAULT_FLUSH_PERIOD = 1.0
 #: How a stream read of a cut file fails at the cut (short read, garbage length, bad chunk).
-_TRUNCATION_ERRORS = (McapError, struct.error, EOFError, ValueError, zstandard.ZstdError)
+_TRUNCATION_ERRORS = (McapError, struct.error, EOFError, ValueError, zstandard.ZstdError,
+                      MemoryError, OverflowError, UnicodeDecodeError)
+MAGIC = b"\x89MCAP0\r\n"
+_HEADER_OPCODE = 0x01  # the record every MCAP file starts with, after the magic
 #: RMW's "infinite" duration as rosbag2 writes it (sec, nsec of INT64_MAX ns).
 INFINITE = {"sec": 9223372036, "nsec": 854775807}
 
@@ -284,6 +290,19 @@ class BagWriter:
 
 
 # --- reading ----------------------------------------------------------------------------------
+class BagError(InputError):
+    """A path that is not a readable bag; the message names it and says what is wrong."""
+
+
+class UnclosedBagError(BagError):
+    """A bag whose recorder died before closing it (no footer or no metadata.yaml)."""
+
+
+def reindex_hint(bag_path: Path) -> str:
+    bag_path = Path(bag_path)
+    return f"recover it with: sstp reindex {bag_path if bag_path.is_dir() else bag_path.parent}"
+
+
 class RawMessage(NamedTuple):
     """One stored message: its topic, times (ns) and the CDR bytes as received."""
 
@@ -298,20 +317,68 @@ def mcap_path(bag_path: Path) -> Path:
     bag_path = Path(bag_path)
     if bag_path.is_file():
         return bag_path
-    meta = bag_path / "metadata.yaml"
-    if meta.exists():
+    if not bag_path.exists():
+        raise BagError(f"{bag_path}: no such bag (no file or directory of that name)")
+    if (bag_path / "metadata.yaml").exists():
         info = load_metadata(bag_path)
-        return bag_path / Path(info["relative_file_paths"][0]).name
+        path = bag_path / Path(info["relative_file_paths"][0]).name
+        if not path.is_file():
+            raise BagError(f"{bag_path}: metadata.yaml names {path.name}, which is missing")
+        return path
     files = sorted(bag_path.glob("*.mcap"))
     if not files:
-        raise FileNotFoundError(f"no .mcap file in {bag_path}")
+        raise BagError(f"{bag_path}: not a bag (no .mcap file in it)")
     return files[0]
+
+
+def check_closed(bag_path: Path) -> Path:
+    """The .mcap file of a bag that was closed cleanly, else :class:`BagError` saying why.
+
+    Closed means the file starts with the MCAP magic and a header record and ends with the
+    magic (after the footer), and a bag directory holds metadata.yaml (our writer writes it
+    last). A recorder that died leaves neither: :class:`UnclosedBagError`.
+    """
+    bag_path = Path(bag_path)
+    path = mcap_path(bag_path)
+    size = _check_mcap_start(path)
+    with open(path, "rb") as f:
+        f.seek(max(0, size - len(MAGIC)))
+        tail = f.read()
+    if tail != MAGIC or size < 2 * len(MAGIC):
+        raise UnclosedBagError(f"{path}: bag not closed ({size} bytes, no footer: its recorder "
+                               f"died?); {reindex_hint(bag_path)}")
+    if path != bag_path and not (path.parent / "metadata.yaml").exists():
+        raise UnclosedBagError(f"{path.parent}: bag not closed (no metadata.yaml); "
+                               f"{reindex_hint(bag_path)}")
+    return path
+
+
+def _check_mcap_start(path: Path) -> int:
+    """The file's size, once it is known to start as an MCAP file (or a cut prefix of one)."""
+    with open(path, "rb") as f:
+        head = f.read(len(MAGIC) + 1)
+    if not head.startswith(MAGIC) and not MAGIC.startswith(head):
+        raise BagError(f"{path}: not an MCAP file (it starts with {head[:len(MAGIC)]!r}, "
+                       "not the MCAP magic)")
+    if len(head) > len(MAGIC) and head[-1] != _HEADER_OPCODE:
+        raise BagError(f"{path}: not an MCAP file (no header record after the magic)")
+    return path.stat().st_size
 
 
 def load_metadata(bag_dir: Path) -> dict[str, Any]:
     """The ``rosbag2_bagfile_information`` mapping of a closed bag's metadata.yaml."""
-    text = (Path(bag_dir) / "metadata.yaml").read_text()
-    return yaml.safe_load(text)["rosbag2_bagfile_information"]
+    meta = Path(bag_dir) / "metadata.yaml"
+    if not meta.is_file():
+        check_closed(bag_dir)  # says what is wrong: no such path, not a bag, not closed
+        raise BagError(f"{bag_dir}: no metadata.yaml (give the bag directory)")
+    try:
+        info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
+    except (yaml.YAMLError, TypeError, KeyError) as exc:
+        raise BagError(f"{meta}: not a rosbag2 metadata file ({type(exc).__name__}: "
+                       f"{exc})") from None
+    if not isinstance(info, dict):
+        raise BagError(f"{meta}: rosbag2_bagfile_information is not a mapping")
+    return info
 
 
 def _stream_records(path: Path) -> Iterator[Schema | Channel | Message]:
@@ -319,10 +386,13 @@ def _stream_records(path: Path) -> Iterator[Schema | Channel | Message]:
 
     A file cut by a crash ends mid-record: the stream reader fails there (short read, a
     length that does not parse, a chunk that does not decompress); all before it is whole.
+    No record can be longer than the file, which keeps a garbage length from being read.
     """
+    limit = Path(path).stat().st_size
     with open(path, "rb") as stream:
         try:
-            for record in StreamReader(stream, validate_crcs=True).records:
+            for record in StreamReader(stream, validate_crcs=True,
+                                       record_size_limit=limit).records:
                 if isinstance(record, Schema | Channel | Message):
                     yield record
         except _TRUNCATION_ERRORS:
@@ -334,8 +404,13 @@ def _iter_raw(
 ) -> Iterator[tuple[Schema | None, Channel, Message]]:
     if not tolerant:
         with open(path, "rb") as stream:
-            reader = make_reader(stream)
-            yield from reader.iter_messages(topics=sorted(topics) if topics else None)
+            try:
+                reader = make_reader(stream)
+                yield from reader.iter_messages(topics=sorted(topics) if topics else None)
+            except _TRUNCATION_ERRORS as exc:
+                raise BagError(f"{path}: damaged MCAP ({type(exc).__name__}: {exc}); "
+                               "`sstp reindex --output NEW_DIR` keeps its complete chunks"
+                               ) from None
         return
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
@@ -350,6 +425,10 @@ def _iter_raw(
                 yield schemas.get(channel.schema_id), channel, record
 
 
+def _mcap_to_read(bag_path: Path, tolerant: bool) -> Path:
+    return mcap_path(bag_path) if tolerant else check_closed(bag_path)
+
+
 def read_messages(
     bag_path: Path, topics: Iterable[str] | None = None, *, tolerant: bool = False
 ) -> Iterator[RawMessage]:
@@ -359,7 +438,7 @@ def read_messages(
     to its last complete chunk instead of raising.
     """
     wanted = set(topics) if topics is not None else None
-    for _, channel, message in _iter_raw(mcap_path(bag_path), wanted, tolerant):
+    for _, channel, message in _iter_raw(_mcap_to_read(bag_path, tolerant), wanted, tolerant):
         yield RawMessage(channel.topic, message.log_time, message.publish_time, message.data)
 
 
@@ -376,7 +455,8 @@ def read_decoded(
     factory = DecoderFactory()
     decoders: dict[int, Any] = {}
     wanted = set(topics) if topics is not None else None
-    for schema, channel, message in _iter_raw(mcap_path(bag_path), wanted, tolerant):
+    for schema, channel, message in _iter_raw(_mcap_to_read(bag_path, tolerant), wanted,
+                                              tolerant):
         decoder = decoders.get(channel.id)
         if decoder is None:
             decoder = factory.decoder_for(channel.message_encoding, schema)
@@ -384,21 +464,77 @@ def read_decoded(
         yield channel.topic, message.log_time, message.publish_time, decoder(message.data)
 
 
-def reindex(bag_dir: Path) -> dict[str, Any]:
+DAMAGED_SUFFIX = ".damaged"
+
+
+def reindex(bag_dir: Path, output: Path | None = None) -> dict[str, Any]:
     """Make a crashed recording a complete bag again (like ``ros2 bag reindex``).
 
-    Reads the .mcap tolerantly (up to its last complete chunk), rewrites it complete under
-    the same name with the same schemas, channels and messages, writes metadata.yaml, and
-    returns the metadata. The damaged original is removed only once the copy is closed.
+    Reads the .mcap tolerantly (every complete chunk, up to the first incomplete or corrupt
+    one), writes it complete (summary, footer, metadata.yaml) with the same schemas,
+    channels and messages, and returns the new bag's metadata. Nothing is overwritten:
+
+    - ``output`` None: in place, only for a bag that was not closed. The cut file is kept
+      as ``<name>.mcap.damaged`` (and a metadata.yaml that existed as
+      ``metadata.yaml.damaged``); the recovered file takes the original name. A reindex
+      that was itself interrupted is resumed from the ``.damaged`` file.
+    - ``output`` a new directory: the recovered bag is written there, the source is left
+      untouched (for any bag, closed or not, e.g. one with a corrupt chunk).
     """
     bag_dir = Path(bag_dir)
+    if output is not None:
+        src = _reindex_source(bag_dir)
+        output = Path(output)
+        if output.exists() and any(output.iterdir()):
+            raise BagError(f"--output {output}: exists and is not empty (nothing is "
+                           "overwritten)")
+        return _rewrite(src, output, bag_file_name(output))
+    if not bag_dir.is_dir():
+        raise BagError(f"{bag_dir}: not a bag directory (reindex works on the directory; "
+                       "--output writes elsewhere)")
+    resumed = sorted(bag_dir.glob(f"*.mcap{DAMAGED_SUFFIX}"))
+    meta = bag_dir / "metadata.yaml"
+    if resumed and not meta.exists():  # a reindex that did not finish: start it again
+        damaged = resumed[0]
+        partial = damaged.with_suffix("")
+        partial.unlink(missing_ok=True)  # our own unfinished output, not the recording
+    else:
+        try:
+            check_closed(bag_dir)
+        except UnclosedBagError:
+            pass
+        else:
+            raise BagError(f"{bag_dir}: bag already closed, nothing to recover (use "
+                           "--output NEW_DIR to rewrite a copy)")
+        src = mcap_path(bag_dir)
+        kept = [p for p in (src, meta) if p.exists()]
+        for path in kept:
+            if path.with_name(path.name + DAMAGED_SUFFIX).exists():
+                raise BagError(f"{path}{DAMAGED_SUFFIX}: exists from an earlier recovery; "
+                               "move it away first (nothing is overwritten)")
+        for path in kept:
+            path.replace(path.with_name(path.name + DAMAGED_SUFFIX))
+        damaged, partial = src.with_name(src.name + DAMAGED_SUFFIX), src
+    return _rewrite(damaged, bag_dir, partial.name)
+
+
+def _reindex_source(bag_dir: Path) -> Path:
+    """The file to recover: the bag's .mcap, or the .damaged one an earlier reindex kept."""
+    if bag_dir.is_dir() and not list(bag_dir.glob("*.mcap")):
+        damaged = sorted(bag_dir.glob(f"*.mcap{DAMAGED_SUFFIX}"))
+        if damaged:
+            return damaged[0]
     src = mcap_path(bag_dir)
-    damaged = src.with_name(src.name + ".damaged")
-    src.replace(damaged)
+    _check_mcap_start(src)
+    return src
+
+
+def _rewrite(src: Path, bag_dir: Path, file_name: str) -> dict[str, Any]:
+    """Copy every complete record of ``src`` into a new, closed bag ``bag_dir/file_name``."""
     schemas: dict[int, Schema] = {}
     topics: dict[int, str] = {}
-    with BagWriter(bag_dir, file_name=src.name) as out:
-        for record in _stream_records(damaged):
+    with BagWriter(bag_dir, file_name=file_name) as out:
+        for record in _stream_records(src):
             if isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel):
@@ -416,5 +552,4 @@ def reindex(bag_dir: Path) -> dict[str, Any]:
                 out.write(
                     topics[record.channel_id], record.data, record.log_time, record.publish_time
                 )
-    damaged.unlink()
     return out.metadata()

@@ -4,10 +4,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
-from sstp_ros.config import ConfigError, load_experiment
+from sstp_ros import errors
+from sstp_ros.arguments import (
+    Parser,
+    int_at_least,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
+from sstp_ros.config import (
+    ConfigError,
+    check_test_point,
+    format_validation_error,
+    load_experiment,
+)
 
 
 def _print(result: dict, as_json: bool) -> None:
@@ -29,10 +44,15 @@ def cmd_modal(args) -> int:
 
 def _with_simulation(cfg, **update):
     """The config with some simulation settings overridden (None = keep)."""
+    from pydantic import ValidationError
+
     update = {k: v for k, v in update.items() if v is not None}
     if not update:
         return cfg
-    sim = cfg.simulation.model_validate({**cfg.simulation.model_dump(), **update})
+    try:
+        sim = cfg.simulation.model_validate({**cfg.simulation.model_dump(), **update})
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error("command line: simulation", exc)) from None
     return cfg.model_copy(update={"simulation": sim})
 
 
@@ -48,6 +68,7 @@ def cmd_simulate(args) -> int:
     from sstp_ros.physics.simulate import simulate
 
     cfg = _with_simulation(load_experiment(args.config), dt=args.dt)
+    check_test_point(cfg, args.vp, args.tp, within_bounds=False)  # offline: any pulse
     lab = args.lab and args.model == "hs"
     res = simulate(cfg, args.vp, args.tp, model=args.model, ideal=not args.lab, seed=args.seed,
                    tracking=lab, compensation=not args.no_compensation)
@@ -72,11 +93,7 @@ def cmd_node(args) -> int:
 def cmd_report(args) -> int:
     from sstp_ros.report.bag_report import report
 
-    try:
-        summary = report(Path(args.source), Path(args.out) if args.out else None)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"sstp: report failed: {exc}", file=sys.stderr)
-        return 1
+    summary = report(Path(args.source), Path(args.out) if args.out else None)
     _print(summary, args.json)
     return 0
 
@@ -115,17 +132,12 @@ def cmd_campaign(args) -> int:
 
 
 def cmd_redrive(args) -> int:
-    from sstp_ros.hs_test import HSTestError
     from sstp_ros.redrive import RedriveOptions, redrive
 
     opts = RedriveOptions(ps=args.ps, config=args.config, ideal=args.ideal, seed=args.seed,
                           record=Path(args.record) if args.record else None,
                           step_timeout=args.step_timeout)
-    try:
-        result = redrive(Path(args.bag), opts)
-    except (HSTestError, ValueError, FileNotFoundError, FileExistsError) as exc:
-        print(f"sstp: redrive failed: {exc}", file=sys.stderr)
-        return 1
+    result = redrive(Path(args.bag), opts)
     _print(result, args.json)
     return 0
 
@@ -216,16 +228,12 @@ def cmd_bench(args) -> int:
     from sstp_ros.benchmarks import bench_mc
 
     if args.what == "mc":
-        if args.workers is not None and args.workers < 1:
-            raise SystemExit(f"sstp: --workers = {args.workers} must be >= 1")
         _print(bench_mc(load_experiment(args.config), args.samples, workers=args.workers),
                args.json)
         return 0
     if args.what == "loop":
         from sstp_ros.hs_test import HSTestOptions
 
-        if args.rate <= 0:
-            raise SystemExit(f"sstp: --rate = {args.rate} must be > 0")
         cfg = _with_simulation(load_experiment(args.config), dt=1.0 / args.rate,
                                duration=args.duration)
         vp, tp = (sum(b) / 2 for b in (cfg.bounds.vp, cfg.bounds.tp))
@@ -235,8 +243,33 @@ def cmd_bench(args) -> int:
     raise SystemExit(f"unknown benchmark {args.what!r}")
 
 
+def cmd_reindex(args) -> int:
+    """Recover a bag whose recorder died (``ros2 bag reindex``); print what was kept."""
+    from sstp_ros import bag
+
+    info = bag.reindex(Path(args.bag), Path(args.output) if args.output else None)
+    start = info["starting_time"]["nanoseconds_since_epoch"]
+    out = {
+        "bag": str(args.output or args.bag),
+        "messages": info["message_count"],
+        "topics": {t["topic_metadata"]["name"]: t["message_count"]
+                   for t in info["topics_with_message_count"]},
+        "start_ns": start,
+        "end_ns": start + info["duration"]["nanoseconds"],
+        "duration_s": info["duration"]["nanoseconds"] * 1e-9,
+    }
+    if args.output is None:
+        out["damaged_kept_as"] = [str(p) for p in sorted(Path(args.bag).glob(
+            f"*{bag.DAMAGED_SUFFIX}"))]
+    _print(out, args.json)
+    if not out["messages"]:
+        print(f"sstp reindex: {args.bag}: no complete chunk, the recovered bag is empty",
+              file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sstp", description=__doc__)
+    p = Parser(prog="sstp", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
     def common(sp, json_flag=True):
@@ -250,39 +283,45 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("simulate", help="one offline test (HS or CS model)")
     common(sp)
-    sp.add_argument("--vp", type=float, required=True, help="pulse peak velocity [m/s]")
-    sp.add_argument("--tp", type=float, required=True, help="pulse period [s]")
+    sp.add_argument("--vp", type=positive_float, required=True,
+                    help="pulse peak velocity [m/s]")
+    sp.add_argument("--tp", type=positive_float, required=True, help="pulse period [s]")
     sp.add_argument("--model", choices=("hs", "cs"), default="hs")
-    sp.add_argument("--dt", type=float, default=None, help="time step [s] (default: config)")
+    sp.add_argument("--dt", type=positive_float, default=None,
+                    help="time step [s] (default: config)")
     sp.add_argument("--lab", action="store_true",
                     help="HS through the configured actuator plant and sensor noise")
-    sp.add_argument("--seed", type=int, default=0, help="sensor-noise seed (with --lab)")
+    sp.add_argument("--seed", type=non_negative_int, default=0,
+                    help="sensor-noise seed (with --lab)")
     sp.add_argument("--no-compensation", action="store_true",
                     help="with --lab: switch the configured delay compensation off")
     sp.set_defaults(func=cmd_simulate)
 
     sp = sub.add_parser("mc-map", help="Monte Carlo grid of the three discrepancies")
     common(sp)
-    sp.add_argument("--n", type=int, default=40, help="grid points per axis")
+    sp.add_argument("--n", type=int_at_least(2), default=40, help="grid points per axis")
     sp.add_argument("--out", default="runs/mc-map")
     sp.set_defaults(func=cmd_mc_map)
 
     sp = sub.add_parser("figures", help="the paper's Figures 3 and 4 as PNG")
     common(sp)
     sp.add_argument("--which", nargs="+", default=["3", "4"], choices=("3", "4"))
-    sp.add_argument("--pulses", type=int, default=1000)
+    sp.add_argument("--pulses", type=positive_int, default=1000)
     sp.add_argument("--out", default="runs/figures")
     sp.set_defaults(func=cmd_figures)
 
     sp = sub.add_parser("bench", help="benchmarks (print figures)")
     common(sp)
     sp.add_argument("what", choices=("mc", "loop"))
-    sp.add_argument("--samples", type=int, default=1000, help="mc: Monte Carlo samples")
-    sp.add_argument("--workers", type=int, default=None,
+    sp.add_argument("--samples", type=positive_int, default=1000,
+                    help="mc: Monte Carlo samples")
+    sp.add_argument("--workers", type=positive_int, default=None,
                     help="mc: worker processes (default: one per CPU)")
-    sp.add_argument("--rate", type=float, default=1000.0, help="loop: step rate [Hz] (1/dt)")
-    sp.add_argument("--duration", type=float, default=5.0, help="loop: simulated time [s]")
-    sp.add_argument("--time-scale", type=float, default=1.0,
+    sp.add_argument("--rate", type=positive_float, default=1000.0,
+                    help="loop: step rate [Hz] (1/dt)")
+    sp.add_argument("--duration", type=positive_float, default=5.0,
+                    help="loop: simulated time [s]")
+    sp.add_argument("--time-scale", type=non_negative_float, default=1.0,
                     help="loop: 1 real time, >1 slowed, 0 lock-step")
     sp.add_argument("--record", default=None,
                     help="loop: record the test to this bag directory (recorder running)")
@@ -295,16 +334,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     sp = sub.add_parser("hs-test", help="one HS test over DDS (NS and PS node processes)")
     common(sp)
-    sp.add_argument("--vp", type=float, default=None, help="pulse peak velocity [m/s]")
-    sp.add_argument("--tp", type=float, default=None, help="pulse period [s]")
-    sp.add_argument("--time-scale", type=float, default=0.0,
+    sp.add_argument("--vp", type=positive_float, default=None, help="pulse peak velocity [m/s]")
+    sp.add_argument("--tp", type=positive_float, default=None, help="pulse period [s]")
+    sp.add_argument("--time-scale", type=non_negative_float, default=0.0,
                     help="1 real time, >1 slowed, 0 lock-step (default)")
     sp.add_argument("--ideal", action="store_true", help="ideal actuator, no sensor noise")
     sp.add_argument("--ps", choices=("emulator", "external"), default="emulator",
                     help="start the PS emulator, or use a PS node that already runs")
     sp.add_argument("--pid-file", default=None, help='write {"ns": PID, "ps": PID} here')
-    sp.add_argument("--seed", type=int, default=0, help="sensor-noise seed of the emulator")
-    sp.add_argument("--watchdog-timeout", type=float, default=0.1,
+    sp.add_argument("--seed", type=non_negative_int, default=0,
+                    help="sensor-noise seed of the emulator")
+    sp.add_argument("--watchdog-timeout", type=positive_float, default=0.1,
                     help="abort when a measurement is this late [s]")
     sp.add_argument("--record", default=None, metavar="DIR",
                     help="record every topic of the test to this bag directory")
@@ -324,11 +364,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--ideal", action=argparse.BooleanOptionalAction, default=None,
                     help="emulator: ideal actuator, no noise (default: as the recorded PS "
                          "reported on /diagnostics, else not ideal)")
-    sp.add_argument("--seed", type=int, default=None,
+    sp.add_argument("--seed", type=non_negative_int, default=None,
                     help="emulator: sensor-noise seed (default: as the recorded PS reported, "
                          "else 0)")
     sp.add_argument("--record", default=None, help="write the re-driven stream to this bag")
-    sp.add_argument("--step-timeout", type=float, default=5.0,
+    sp.add_argument("--step-timeout", type=positive_float, default=5.0,
                     help="give up when a command is unanswered this long [s]")
     sp.set_defaults(func=cmd_redrive)
 
@@ -345,19 +385,47 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--resume", action="store_true", help="continue a stopped campaign")
     sp.add_argument("--offline", action="store_true",
                     help="emulated HS and CS in-process, no ROS")
-    sp.add_argument("--time-scale", type=float, default=0.0,
+    sp.add_argument("--time-scale", type=non_negative_float, default=0.0,
                     help="1 real time, >1 slowed, 0 lock-step (default)")
     sp.add_argument("--ps", choices=("emulator", "external"), default="emulator")
-    sp.add_argument("--watchdog-timeout", type=float, default=2.0,
+    sp.add_argument("--watchdog-timeout", type=positive_float, default=2.0,
                     help="abort a test when a measurement is this late [s]")
-    sp.add_argument("--seed", type=int, default=None, help="override protocol.seed (offline)")
+    sp.add_argument("--seed", type=non_negative_int, default=None,
+                    help="override protocol.seed (offline)")
     sp.add_argument("--mc-cache", default="runs/cache", help="Monte Carlo map cache")
     sp.set_defaults(func=cmd_campaign)
+
+    sp = sub.add_parser("reindex", help="recover a bag whose recorder died (ros2 bag reindex)")
+    sp.add_argument("bag", help="bag directory that was not closed (no footer/metadata.yaml)")
+    sp.add_argument("--output", "-o", default=None, metavar="DIR",
+                    help="write the recovered bag to this new directory, leaving BAG as it is "
+                         "(default: in place, the cut file kept as *.damaged)")
+    sp.add_argument("--json", action="store_true", help="print one JSON object")
+    sp.set_defaults(func=cmd_reindex)
+    p.add_argument("--debug", action="store_true",
+                   help=f"show the traceback of an error (or set {errors.DEBUG_ENV}=1)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one subcommand; whatever stops it ends as one line on stderr and an exit status
+    (:func:`sstp_ros.errors.describe`: 2 bad input, 1 failed run), unless ``--debug``."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    ros = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    debug = "--debug" in argv[:ros] or os.environ.get(errors.DEBUG_ENV, "") not in ("", "0")
+    argv = [a for a in argv[:ros] if a != "--debug"] + argv[ros:]
+    try:
+        return _run(argv)
+    except (Exception, KeyboardInterrupt) as exc:
+        if debug:
+            raise
+        status, message = errors.describe(exc)
+        command = f"sstp {argv[0]}" if argv and not argv[0].startswith("-") else "sstp"
+        print(f"{command}: {message}", file=sys.stderr)
+        return status
+
+
+def _run(argv: list[str]) -> int:
     if argv[:1] == ["record"]:  # the recorder parses its own options (and --ros-args)
         from sstp_ros.nodes.recorder import main as record
 
@@ -367,11 +435,7 @@ def main(argv: list[str] | None = None) -> int:
 
         return replay(argv[1:])
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except ConfigError as exc:
-        print(f"sstp: config error:\n{exc}", file=sys.stderr)
-        return 2
+    return args.func(args)
 
 
 if __name__ == "__main__":

@@ -6,12 +6,15 @@ without reading code. Nothing is started before a config has validated whole.
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 from typing import Annotated, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from sstp_ros.errors import InputError
 
 PACKAGE_CONFIG_DIR = Path(__file__).resolve().parent.parent / "config"
 DEFAULT_EXPERIMENT = PACKAGE_CONFIG_DIR / "structure_2dof.yaml"
@@ -23,14 +26,18 @@ NodePair = Annotated[list[Node], Field(min_length=2, max_length=2)]
 Interval = Annotated[list[PositiveFloat], Field(min_length=2, max_length=2)]
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A config that cannot be used; the message names file, key and value."""
 
 
 class StrictModel(BaseModel):
-    """Unknown keys and silent type coercion are errors: a typo must not become a default."""
+    """Unknown keys and silent type coercion are errors: a typo must not become a default.
 
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    NaN and inf are refused in every float: they pass ``gt``/``lt`` bounds (inf) or would
+    reach the physics (an unbounded NaN), and no setting of an experiment means either.
+    """
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
 
 
 class SpringConfig(StrictModel):
@@ -201,6 +208,23 @@ class ExperimentConfig(StrictModel):
         return self
 
 
+def check_test_point(cfg: ExperimentConfig, vp: float | None, tp: float | None, *,
+                     within_bounds: bool = True) -> None:
+    """Refuse a pulse's (vp, tp) that is missing, not finite or not > 0 (ValueError naming
+    it), and, ``within_bounds``, one outside the config's bounds (what the lab may test).
+
+    The comparisons are written so that NaN fails them. An AT2 record has no vp or tp.
+    """
+    if isinstance(cfg.ground_motion, AT2Config):
+        return
+    for key, value in (("vp", vp), ("tp", tp)):
+        if value is None or not math.isfinite(value) or not value > 0:
+            raise ValueError(f"{key} = {value} must be a finite number > 0")
+        lo, hi = getattr(cfg.bounds, key)
+        if within_bounds and not lo <= value <= hi:
+            raise ValueError(f"{key} = {value} outside bounds.{key} [{lo}, {hi}]")
+
+
 class _Loader(yaml.SafeLoader):
     """SafeLoader that also reads 4e4 / 1.0e5 as floats (YAML 1.1 wants a signed exponent)."""
 
@@ -210,6 +234,20 @@ _Loader.add_implicit_resolver(
     re.compile(r"^[-+]?(?:\d[\d_]*)?(?:\.\d*)?[eE][-+]?\d+$"),
     list("-+0123456789."),
 )
+
+
+def _yaml_problem(exc: yaml.YAMLError) -> str:
+    """A parser error on one line: what was expected, where, and what it was parsing."""
+    def at(mark) -> str:
+        return f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+
+    problem = getattr(exc, "problem", None)
+    if problem is None:
+        return " ".join(str(exc).split())
+    text = f"{problem}{at(exc.problem_mark)}"
+    if getattr(exc, "context", None):
+        text += f" ({exc.context}{at(exc.context_mark)})"
+    return text
 
 
 def read_yaml(path: str | Path) -> dict:
@@ -222,7 +260,7 @@ def read_yaml(path: str | Path) -> dict:
     try:
         data = yaml.load(text, Loader=_Loader)  # noqa: S506 - SafeLoader subclass
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: malformed YAML: {exc}") from exc
+        raise ConfigError(f"{path}: malformed YAML: {_yaml_problem(exc)}") from exc
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: top level must be a mapping, got {type(data).__name__}")
     return data

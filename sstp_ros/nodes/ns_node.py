@@ -46,7 +46,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
-from sstp_ros.config import AT2Config, ExperimentConfig, load_experiment
+from sstp_ros.config import ExperimentConfig, check_test_point, load_experiment
 from sstp_ros.nodes import realtime, runtime
 from sstp_ros.physics.compensation import make_compensator
 from sstp_ros.physics.responses import ResponseTracker
@@ -62,11 +62,7 @@ STATUS_NAME = f"{NS_NODE_NAME}: test"
 def check_test_inputs(cfg: ExperimentConfig, vp: float | None, tp: float | None) -> int:
     """Refuse a test before anything moves; return dt in ns. Messages name the bad key."""
     dt_ns = c.dt_to_ns(cfg.simulation.dt)
-    if not isinstance(cfg.ground_motion, AT2Config):
-        for key, value in (("vp", vp), ("tp", tp)):
-            lo, hi = getattr(cfg.bounds, key)
-            if value is None or not lo <= value <= hi:
-                raise ValueError(f"{key} = {value} outside bounds.{key} [{lo}, {hi}]")
+    check_test_point(cfg, vp, tp)
     return dt_ns
 
 

@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-import yaml
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -48,6 +47,9 @@ from std_srvs.srv import Trigger
 
 from sstp_ros import bag
 from sstp_ros import contract as c
+from sstp_ros.arguments import Parser, non_negative_float, positive_float, regex
+from sstp_ros.config import read_yaml
+from sstp_ros.errors import InputError
 from sstp_ros.msg_definitions import normalize_type
 
 NODE_NAME = "replayer"
@@ -108,10 +110,14 @@ def load_qos_overrides(path: Path | None) -> dict[str, QoSProfile]:
     """``{topic: profile}`` from a ``--qos-profile-overrides-path`` YAML (rosbag2's format)."""
     if path is None:
         return {}
-    data = yaml.safe_load(Path(path).read_text()) or {}
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a mapping of topic names to QoS profiles")
-    return {str(topic): qos_from_dict(profile) for topic, profile in data.items()}
+    out = {}
+    for topic, profile in read_yaml(path).items():
+        try:
+            out[str(topic)] = qos_from_dict(profile)
+        except (KeyError, ValueError, TypeError, AttributeError) as exc:
+            raise InputError(f"{path}: topic {topic}: not a QoS profile ({type(exc).__name__}: "
+                             f"{exc})") from None
+    return out
 
 
 def message_class(msgtype: str) -> type:
@@ -208,6 +214,10 @@ def play_topics(
     """
     pattern = re.compile(exclude) if exclude else None
     remap, overrides = remap or {}, overrides or {}
+    recorded = [entry["topic_metadata"]["name"] for entry in info["topics_with_message_count"]]
+    unknown = sorted(set(topics) - set(recorded)) + sorted(set(remap) - set(recorded))
+    if unknown:
+        raise InputError(f"topic {unknown[0]} is not in the bag (it has {', '.join(recorded)})")
     out = []
     for entry in info["topics_with_message_count"]:
         meta = entry["topic_metadata"]
@@ -326,24 +336,29 @@ def play(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="sstp replay", description=__doc__.splitlines()[0])
+    p = Parser(prog="sstp replay", description=__doc__.splitlines()[0])
     p.add_argument("bag", type=Path, help="bag directory (closed; reindex a crashed one first)")
-    p.add_argument("--rate", "-r", type=float, default=1.0, help="playback speed factor (> 0)")
+    p.add_argument("--rate", "-r", type=positive_float, default=1.0,
+                   help="playback speed factor (> 0)")
     p.add_argument("--loop", "-l", action="store_true", help="play again from the start")
-    p.add_argument("--start-offset", type=float, default=0.0, help="skip this much bag time [s]")
-    p.add_argument("--duration", type=float, default=None, help="play this much bag time [s]")
+    p.add_argument("--start-offset", type=non_negative_float, default=0.0,
+                   help="skip this much bag time [s]")
+    p.add_argument("--duration", type=positive_float, default=None,
+                   help="play this much bag time [s]")
     p.add_argument("--topics", nargs="+", default=[], help="only these recorded topics")
-    p.add_argument("--exclude", "-x", default=None, help="skip topics matching this regex")
+    p.add_argument("--exclude", "-x", type=regex, default=None,
+                   help="skip topics matching this regex")
     p.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO",
                    help="publish recorded topic FROM as TO")
-    p.add_argument("--clock", nargs="?", type=float, const=40.0, default=None, metavar="HZ",
+    p.add_argument("--clock", nargs="?", type=positive_float, const=40.0, default=None,
+                   metavar="HZ",
                    help="publish rosgraph_msgs/Clock on /clock at HZ (default 40)")
     p.add_argument("--start-paused", action="store_true", help="wait for ~/resume")
     p.add_argument("--qos-profile-overrides-path", type=Path, default=None,
                    help="YAML {topic: QoS profile} as for ros2 bag play")
-    p.add_argument("--wait-for-subscribers", type=float, default=10.0, metavar="S",
+    p.add_argument("--wait-for-subscribers", type=non_negative_float, default=10.0, metavar="S",
                    help="wait up to S s for a subscriber on every topic (0: do not wait)")
-    p.add_argument("--wait-for-acked", type=float, default=10.0, metavar="S",
+    p.add_argument("--wait-for-acked", type=non_negative_float, default=10.0, metavar="S",
                    help="before exiting, wait up to S s for reliable deliveries to be acked")
     return p
 
@@ -353,7 +368,7 @@ def _remaps(rules: Sequence[str]) -> dict[str, str]:
     for rule in rules:
         src, sep, dst = rule.partition(":=")
         if not sep or not src or not dst:
-            raise SystemExit(f"sstp replay: --remap {rule!r} is not FROM:=TO")
+            raise InputError(f"--remap {rule!r} is not FROM:=TO")
         out[src] = dst
     return out
 
@@ -361,14 +376,16 @@ def _remaps(rules: Sequence[str]) -> dict[str, str]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Play a bag and exit (or loop until SIGINT/SIGTERM); prints the ready line once up."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(rclpy.utilities.remove_ros_args(argv))
-    if args.rate <= 0 or (args.clock is not None and args.clock <= 0):
-        raise SystemExit("sstp replay: --rate and --clock must be > 0")
+    # not rclpy's remove_ros_args: it also drops "FROM:=TO" (old-style remap rules), which
+    # are our --remap values; ROS arguments are only those after --ros-args
+    ros = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    args = build_parser().parse_args(argv[:ros])
+    bag.check_closed(args.bag)  # before anything starts: names `sstp reindex` for a crashed bag
     info = bag.load_metadata(args.bag)
     topics = play_topics(info, topics=args.topics, exclude=args.exclude,
                          remap=_remaps(args.remap),
                          overrides=load_qos_overrides(args.qos_profile_overrides_path))
-    rclpy.init(args=argv)
+    rclpy.init(args=[NODE_NAME, *argv[ros:]])
     start_ns = info["starting_time"]["nanoseconds_since_epoch"]
     clock = PlaybackClock(start_ns, args.rate, paused=args.start_paused,
                           end_ns=start_ns + info["duration"]["nanoseconds"])

@@ -35,10 +35,15 @@ class RecordedTest:
     r: np.ndarray  # (T, m) measured force [N]
     command_log_ns: np.ndarray  # (T,) receive time of each command at the recorder
     measurement_log_ns: np.ndarray  # (T,) receive time of each measurement
+    unanswered_commands: int = 0  # commands after the last measurement (not analysed)
 
 
 def load_recorded_test(bag_dir: Path) -> RecordedTest:
-    """Commands and measurements of a bag, matched by stamp; a step missing either is an error."""
+    """Commands and measurements of a bag, matched by stamp; a step missing either is an error.
+
+    Commands after the last measurement are the steps a test (or a bag cut by a crash) did not
+    close: they are left out, and counted in ``unanswered_commands``.
+    """
     streams: dict[str, dict[int, tuple]] = {c.COMMAND_TOPIC: {}, c.MEASUREMENT_TOPIC: {}}
     for topic, log_ns, _pub, msg in bag.read_decoded(bag_dir, topics=list(streams)):
         stamp = msg.header.stamp.sec * c.NS_PER_S + msg.header.stamp.nanosec
@@ -46,6 +51,10 @@ def load_recorded_test(bag_dir: Path) -> RecordedTest:
     cmd, meas = streams[c.COMMAND_TOPIC], streams[c.MEASUREMENT_TOPIC]
     if not meas:
         raise ValueError(f"{bag_dir}: no {c.MEASUREMENT_TOPIC} messages")
+    last = max(meas)
+    unanswered = [s for s in cmd if s > last]
+    for stamp in unanswered:
+        del cmd[stamp]
     missing = sorted(set(meas) ^ set(cmd))
     if missing:
         raise ValueError(f"{bag_dir}: {len(missing)} steps lack a command or a measurement "
@@ -58,6 +67,7 @@ def load_recorded_test(bag_dir: Path) -> RecordedTest:
         r=np.array([meas[s][1].effort for s in stamps], float),
         command_log_ns=np.array([cmd[s][0] for s in stamps], np.int64),
         measurement_log_ns=np.array([meas[s][0] for s in stamps], np.int64),
+        unanswered_commands=len(unanswered),
     )
 
 
@@ -72,6 +82,7 @@ def analyse(rec: RecordedTest) -> dict:
     return {
         **responses_from_history(rec.du, rec.r),
         "steps": int(rec.t.size),
+        "unanswered_commands": rec.unanswered_commands,
         "tracking": tracking_criteria(rec.command[:, 0], rec.du[:, 0], dt),
         "step_interval": _ms_percentiles(np.diff(rec.command_log_ns)),
         "command_to_measurement": _ms_percentiles(rec.measurement_log_ns - rec.command_log_ns),
@@ -99,8 +110,12 @@ def report(path: Path, out: Path | None = None) -> dict:
     path = Path(path)
     campaign = path / "campaign.json"
     if campaign.exists():
-        tests = [(t["id"], path / t["bag"], t) for t in json.loads(campaign.read_text())["tests"]
-                 if t.get("bag")]
+        try:
+            tests = [(t["id"], path / t["bag"], t) for t in json.loads(campaign.read_text())
+                     ["tests"] if t.get("bag")]
+        except (json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise ValueError(f"{campaign}: not a campaign record ({type(exc).__name__}: "
+                             f"{exc})") from None
     else:
         tests = [(0, path, None)]
     out = Path(out) if out else (path / "report" if campaign.exists() else path.parent /

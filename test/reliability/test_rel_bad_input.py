@@ -30,7 +30,7 @@ BAD_TEST_ARGS = {  # hs-test parameters outside the model's bounds
     "tp_above": (["--vp", str(VP), "--tp", "5.0"], "tp"),
     "tp_missing": (["--vp", str(VP)], "tp"),
     "watchdog_zero": (["--vp", str(VP), "--tp", str(TP), "--watchdog-timeout", "0"],
-                      "watchdog_timeout"),
+                      "watchdog-timeout"),
 }
 
 
