@@ -105,6 +105,14 @@ def bag_file_name(bag_dir: Path) -> str:
     return f"{Path(bag_dir).name}_0.mcap"
 
 
+def refuse_existing(bag_dir: Path, file_name: str | None = None) -> None:
+    """FileExistsError if ``bag_dir`` already holds a bag (a bag is never overwritten)."""
+    bag_dir = Path(bag_dir)
+    if (bag_dir / (file_name or bag_file_name(bag_dir))).exists() or (
+            bag_dir / "metadata.yaml").exists():
+        raise FileExistsError(f"{bag_dir} already holds a bag (nothing is overwritten)")
+
+
 @dataclass
 class _Topic:
     name: str
@@ -132,10 +140,9 @@ class BagWriter:
 
     def __post_init__(self) -> None:
         self.bag_dir = Path(self.bag_dir)
-        self.bag_dir.mkdir(parents=True, exist_ok=True)
         self.path = self.bag_dir / (self.file_name or bag_file_name(self.bag_dir))
-        if self.path.exists() or (self.bag_dir / "metadata.yaml").exists():
-            raise FileExistsError(f"{self.bag_dir} already holds a bag")
+        refuse_existing(self.bag_dir, self.path.name)
+        self.bag_dir.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "xb")  # noqa: SIM115 - closed in close()
         # The mcap Writer only cuts a chunk when it is full and never flushes the file; we cut
         # chunks ourselves (size or age) with flush(), so each one reaches the OS whole.
@@ -490,8 +497,8 @@ def reindex(bag_dir: Path, output: Path | None = None) -> dict[str, Any]:
                            "overwritten)")
         return _rewrite(src, output, bag_file_name(output))
     if not bag_dir.is_dir():
-        raise BagError(f"{bag_dir}: not a bag directory (reindex works on the directory; "
-                       "--output writes elsewhere)")
+        mcap_path(bag_dir)  # no such path: says so
+        raise BagError(f"{bag_dir}: not a bag directory (reindex works on the directory)")
     resumed = sorted(bag_dir.glob(f"*.mcap{DAMAGED_SUFFIX}"))
     meta = bag_dir / "metadata.yaml"
     if resumed and not meta.exists():  # a reindex that did not finish: start it again

@@ -60,6 +60,10 @@ def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
         raise ValueError(f"watchdog_timeout = {opts.watchdog_timeout} must be > 0")
     if opts.ps not in ("emulator", "external"):
         raise ValueError(f"--ps must be 'emulator' or 'external', got {opts.ps!r}")
+    if opts.record is not None:
+        from sstp_ros.bag import refuse_existing
+
+        refuse_existing(opts.record)  # before the nodes start, not in the recorder's process
 
 
 def ros_args(params: dict[str, object]) -> list[str]:

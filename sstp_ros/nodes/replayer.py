@@ -80,6 +80,9 @@ def qos_from_dict(d: Mapping[str, Any]) -> QoSProfile:
     for key, enum in _POLICIES.items():
         if key in d:
             value = d[key]
+            if isinstance(value, str) and value.upper() not in enum.__members__:
+                raise ValueError(f"{key} {value!r} is not one of "
+                                 f"{', '.join(m.lower() for m in enum.__members__)}")
             kwargs[key] = enum[value.upper()] if isinstance(value, str) else enum(int(value))
     if kwargs.get("history") in (None, HistoryPolicy.UNKNOWN, HistoryPolicy.SYSTEM_DEFAULT):
         kwargs["history"] = HistoryPolicy.KEEP_LAST
@@ -114,7 +117,9 @@ def load_qos_overrides(path: Path | None) -> dict[str, QoSProfile]:
     for topic, profile in read_yaml(path).items():
         try:
             out[str(topic)] = qos_from_dict(profile)
-        except (KeyError, ValueError, TypeError, AttributeError) as exc:
+        except ValueError as exc:
+            raise InputError(f"{path}: topic {topic}: {exc}") from None
+        except (KeyError, TypeError, AttributeError) as exc:
             raise InputError(f"{path}: topic {topic}: not a QoS profile ({type(exc).__name__}: "
                              f"{exc})") from None
     return out
