@@ -409,7 +409,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one subcommand; whatever stops it ends as one line on stderr and an exit status
-    (:func:`sstp_ros.errors.describe`: 2 bad input, 1 failed run), unless ``--debug``."""
+    (:func:`sstp_ros.errors.describe`: 2 bad input, 1 failed run), unless ``--debug``
+    (or ``SSTP_DEBUG=1``) asks for the traceback."""
     argv = list(sys.argv[1:] if argv is None else argv)
     ros = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
     debug = "--debug" in argv[:ros] or os.environ.get(errors.DEBUG_ENV, "") not in ("", "0")
@@ -417,9 +418,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return _run(argv)
     except (Exception, KeyboardInterrupt) as exc:
-        if debug:
-            raise
         status, message = errors.describe(exc)
+        # a node process's stderr is its log (the launchers keep it): a failure keeps its
+        # traceback there; bad input is still one line
+        if debug or (argv[:1] == ["node"] and status == errors.EXIT_FAILED):
+            raise
         command = f"sstp {argv[0]}" if argv and not argv[0].startswith("-") else "sstp"
         print(f"{command}: {message}", file=sys.stderr)
         return status

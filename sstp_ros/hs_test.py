@@ -302,7 +302,7 @@ def recorded_streams(bag_dir: Path, steps: int) -> dict[str, object]:
 
     try:
         topics = bag.load_metadata(bag_dir)["topics_with_message_count"]
-    except (OSError, KeyError, TypeError) as exc:
+    except (bag.BagError, OSError, KeyError, TypeError) as exc:
         return {"bag_complete": False, "bag_note": f"no readable metadata.yaml in {bag_dir} "
                                                     f"({exc})"}
     counts = {t["topic_metadata"]["name"]: int(t["message_count"]) for t in topics}

@@ -374,3 +374,11 @@ def test_interrupted_reindex_is_resumed(inputs, tmp_path, capsys):
     rc, out, err = run(["reindex", str(cut), "--json"], capsys)
     assert rc == 0, err
     assert json.loads(out)["messages"] == len(list(bag.read_messages(cut))) > 0
+
+
+def test_campaign_counts_an_unclosed_test_bag_as_a_failed_attempt(inputs):
+    from sstp_ros.hs_test import HSTestError
+    from sstp_ros.nodes.supervisor import recorded_responses
+
+    with pytest.raises(HSTestError, match="sstp reindex"):  # retried, the bag kept
+        recorded_responses(inputs["cut"])

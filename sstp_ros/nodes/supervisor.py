@@ -114,10 +114,13 @@ class SupervisorClient(LabClient):
 def recorded_responses(bag_dir: Path) -> tuple[dict[str, float], int]:
     """The three responses recomputed from a bag's /hs/measurement stream, and its count."""
     du, r, names = [], [], set()
-    for _topic, _log, _pub, msg in bag.read_decoded(bag_dir, topics=[c.MEASUREMENT_TOPIC]):
-        du.append(np.asarray(msg.position, float))
-        r.append(np.asarray(msg.effort, float))
-        names.add(tuple(msg.name))
+    try:
+        for _topic, _log, _pub, msg in bag.read_decoded(bag_dir, topics=[c.MEASUREMENT_TOPIC]):
+            du.append(np.asarray(msg.position, float))
+            r.append(np.asarray(msg.effort, float))
+            names.add(tuple(msg.name))
+    except bag.BagError as exc:  # e.g. not closed: this attempt failed, its bag is kept
+        raise HSTestError(str(exc)) from None
     if not du:
         raise HSTestError(f"{bag_dir}: no {c.MEASUREMENT_TOPIC} messages recorded")
     if len(names) > 1:
