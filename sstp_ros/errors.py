@@ -16,12 +16,14 @@
 from __future__ import annotations
 
 import errno
+import os
 import re
 
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports it
 DEBUG_ENV = "SSTP_DEBUG"
+_ADDRESS_IN_USE = os.strerror(errno.EADDRINUSE)  # "Address already in use"
 #: what a path given on the command line causes: a missing input, an output that exists
 _PATH_ERRORS = (FileNotFoundError, FileExistsError, IsADirectoryError, NotADirectoryError,
                 PermissionError)
@@ -38,9 +40,10 @@ def describe(exc: BaseException) -> tuple[int, str]:
     if isinstance(exc, re.error):
         return EXIT_BAD_INPUT, (f"bad regular expression {exc.pattern!r}: {exc.msg} "
                                 f"at position {exc.pos}")
+    if (isinstance(exc, OSError) and exc.errno == errno.EADDRINUSE) or _ADDRESS_IN_USE in str(exc):
+        # foxglove-sdk's server says so in a RuntimeError ("... (os error 98)")
+        return EXIT_BAD_INPUT, f"{exc}: choose another port (or stop what holds it)"
     if isinstance(exc, OSError):
-        if exc.errno == errno.EADDRINUSE:
-            return EXIT_BAD_INPUT, f"address already in use ({exc}): choose another port"
         if exc.filename is not None:
             return EXIT_BAD_INPUT, f"{exc.filename}: {exc.strerror or exc}"
         if isinstance(exc, _PATH_ERRORS):  # raised with a message naming the path

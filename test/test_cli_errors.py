@@ -15,6 +15,7 @@ import math
 import os
 import random
 import shutil
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -287,10 +288,17 @@ def test_debug_shows_the_traceback(inputs):
 
 
 def test_describe_maps_library_errors():
-    import errno
-
-    status, line = errors.describe(OSError(errno.EADDRINUSE, "Address already in use"))
-    assert status == 2 and "port" in line
+    with socket.socket() as held, socket.socket() as other:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        with pytest.raises(OSError) as bind_error:
+            other.bind(held.getsockname())
+    status, line = errors.describe(bind_error.value)
+    assert status == 2 and "Address already in use" in line and "port" in line
+    # what foxglove-sdk 0.30's start_server raised here on a port in use
+    status, line = errors.describe(RuntimeError(
+        "FoxgloveError: Failed to bind port: Address already in use (os error 98)"))
+    assert status == 2 and "choose another port" in line
     status, line = errors.describe(FileNotFoundError(2, "No such file or directory", "/x/y"))
     assert status == 2 and line.startswith("/x/y")
     status, line = errors.describe(TypeError("boom"))
