@@ -18,6 +18,7 @@ anything else that is not a readable bag raises :class:`BagError` naming the pat
 
 from __future__ import annotations
 
+import math
 import os
 import struct
 import time
@@ -141,6 +142,11 @@ class BagWriter:
     def __post_init__(self) -> None:
         self.bag_dir = Path(self.bag_dir)
         self.path = self.bag_dir / (self.file_name or bag_file_name(self.bag_dir))
+        if not (isinstance(self.chunk_size, int) and self.chunk_size >= 1):
+            raise InputError(f"chunk_size = {self.chunk_size!r} must be an integer >= 1 byte")
+        if not (math.isfinite(self.flush_period) and self.flush_period > 0):
+            raise InputError(f"flush_period = {self.flush_period!r} must be a finite number "
+                             "of seconds > 0")
         refuse_existing(self.bag_dir, self.path.name)
         self.bag_dir.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "xb")  # noqa: SIM115 - closed in close()

@@ -177,6 +177,10 @@ CASES = {
     # recorder: bad regexes, an output that already holds a bag
     "record:bad_regex": (["record", "-o", "{root}/rec", "--regex", "(["], 2,
                          ["bad regular expression", "(["]),
+    "record:flush_period_nan": (["record", "-o", "{root}/rec", "--flush-period", "nan"], 2,
+                                ["flush_period", "nan"]),
+    "record:chunk_size_zero": (["record", "-o", "{root}/rec", "--chunk-size", "0"], 2,
+                               ["chunk_size", "0"]),
     "record:holds_a_bag": (["record", "-o", "{good}"], 2, ["{good}", "already holds a bag"]),
     # numbers: NaN, inf, 0, negative where meaningless; not a number; missing files
     "simulate:vp_nan": (["simulate", "--vp", "nan", "--tp", "2"], 2, ["--vp", "'nan'"]),
