@@ -119,6 +119,11 @@ def cut_copy(good: Path, dest: Path, fraction: float | None = None,
     return dest
 
 
+@pytest.fixture(autouse=True)
+def _no_debug(monkeypatch):
+    monkeypatch.delenv(errors.DEBUG_ENV, raising=False)  # a developer's SSTP_DEBUG=1
+
+
 def run(argv: list[str], capsys) -> tuple[int, str, str]:
     """``sstp ARGV`` in-process: (exit status, stdout, stderr)."""
     try:
