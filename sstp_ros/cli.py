@@ -65,7 +65,7 @@ def cmd_node(args) -> int:
     import importlib
 
     module = {"ns": "ns_node", "ps": "ps_node", "recorder": "recorder",
-              "supervisor": "supervisor"}[args.which]
+              "supervisor": "supervisor", "live": "live"}[args.which]
     return importlib.import_module(f"sstp_ros.nodes.{module}").main(args.ros_args)
 
 
@@ -158,7 +158,7 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
         out.update({k: result[k] for k in ("peak_du", "peak_r", "energy") if k in result})
         out.update(_test_settings(cfg, opts.vp, opts.tp, "hs"), test_id=result.get("test_id"),
                    time_scale=opts.time_scale, ideal=opts.ideal)
-        keys += ("step", "abort_monotonic_s", "unanswered_s", "silence_s", *record_keys,
+        keys += ("step", "abort_monotonic_s", "unanswered_s", "silence_s", "live", *record_keys,
                  "compensation", "J1_delay_ms", "J2_rms_pct", "J3_peak_pct")
     keys += ("rt_cpu", "rt_fifo_priority", "rt_main_thread_priority", "rt_cpu_latency_us",
              "rt_notes")
@@ -179,6 +179,7 @@ def cmd_hs_test(args) -> int:
         vp=args.vp, tp=args.tp, time_scale=args.time_scale, ideal=args.ideal, ps=args.ps,
         pid_file=Path(args.pid_file) if args.pid_file else None, seed=args.seed,
         watchdog_timeout=args.watchdog_timeout, record=Path(args.record) if args.record else None,
+        live=args.live,
     )
     return _hs_test(cfg, opts, args.json)
 
@@ -235,6 +236,13 @@ def cmd_bench(args) -> int:
     raise SystemExit(f"unknown benchmark {args.what!r}")
 
 
+def live_flag(sp) -> None:
+    """``--live [PORT]``: the live view (``sstp live``) runs with the test or campaign."""
+    sp.add_argument("--live", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+                    help="live view in Foxglove at ws://127.0.0.1:PORT (default 8765) while "
+                         "it runs")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sstp", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -288,8 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="loop: record the test to this bag directory (recorder running)")
     sp.set_defaults(func=cmd_bench)
 
-    sp = sub.add_parser("node", help="run a node process: ns, ps, recorder or supervisor")
-    sp.add_argument("which", choices=("ns", "ps", "recorder", "supervisor"))
+    sp = sub.add_parser("node", help="run a node process: ns, ps, recorder, supervisor or live")
+    sp.add_argument("which", choices=("ns", "ps", "recorder", "supervisor", "live"))
     sp.add_argument("ros_args", nargs=argparse.REMAINDER, help="--ros-args -p name:=value ...")
     sp.set_defaults(func=cmd_node)
 
@@ -308,12 +316,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="abort when a measurement is this late [s]")
     sp.add_argument("--record", default=None, metavar="DIR",
                     help="record every topic of the test to this bag directory")
+    live_flag(sp)
     sp.set_defaults(func=cmd_hs_test)
 
     sub.add_parser("record", help="record topics to a rosbag2-compatible MCAP bag "
                    "([-a | --topics T ... | --regex R] [--exclude R] -o DIR)")
     sub.add_parser("replay", help="play a bag back over DDS (BAG [--rate R] [--loop] ...; "
                    "sstp replay -h)")
+    sub.add_parser("live", help="every topic live to Foxglove over WebSocket ([--host H] "
+                   "[--port P] [--topics T ... | --exclude R]; sstp live -h)")
 
     sp = sub.add_parser("redrive", help="send a recorded test's commands to a PS, compare")
     common(sp)
@@ -366,6 +377,10 @@ def main(argv: list[str] | None = None) -> int:
         from sstp_ros.nodes.replayer import main as replay
 
         return replay(argv[1:])
+    if argv[:1] == ["live"]:  # and the live node
+        from sstp_ros.nodes.live import main as live
+
+        return live(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -47,6 +47,7 @@ class HSTestOptions:
     watchdog_timeout: float = 0.1
     test_id: str = ""
     record: Path | None = None  # bag directory: every topic of the test, via the recorder node
+    live: int | None = None  # port of a live view (``sstp live``) started with the test
 
 
 def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
@@ -60,6 +61,10 @@ def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
         raise ValueError(f"watchdog_timeout = {opts.watchdog_timeout} must be > 0")
     if opts.ps not in ("emulator", "external"):
         raise ValueError(f"--ps must be 'emulator' or 'external', got {opts.ps!r}")
+    if opts.live is not None:
+        from sstp_ros.nodes.live import check_port
+
+        check_port(opts.live)
 
 
 def ros_args(params: dict[str, object]) -> list[str]:
@@ -182,16 +187,19 @@ class LabClient:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.02)
 
-    def wait_recorded(self, topics: tuple[str, ...], timeout: float = 30.0) -> None:
-        """Block until the recorder subscribes to every topic (their publishers must exist)."""
+    def wait_recorded(self, topics: tuple[str, ...], timeout: float = 30.0,
+                      node: str | None = None) -> None:
+        """Block until the recorder (or ``node``, e.g. the live view's data node) subscribes
+        to every topic (their publishers must exist)."""
         from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
 
         deadline = time.monotonic() + timeout
         for topic in topics:
-            while not any(i.node_name == RECORDER
+            while not any(i.node_name == (node or RECORDER)
                           for i in self.node.get_subscriptions_info_by_topic(topic)):
                 if time.monotonic() > deadline:
-                    raise HSTestError(f"recorder did not subscribe to {topic} in {timeout} s")
+                    raise HSTestError(f"{node or RECORDER} did not subscribe to {topic} in "
+                                      f"{timeout} s")
                 self.drain(0.05)
         # endpoint matching follows discovery by a moment, and must be done before a real-time
         # test's SCHED_FIFO nodes take both cores (measured: a recorder starved of them once
@@ -239,6 +247,7 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
     """
     check_options(cfg, opts)
     from sstp_ros.config import CompensationConfig
+    from sstp_ros.nodes import live
     from sstp_ros.nodes.realtime import launcher_env
 
     if opts.ideal:  # nothing to compensate on an ideal actuator
@@ -266,12 +275,17 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
                                   {**env, **launcher_env("ps", opts.time_scale)}))
         if opts.record:
             specs.append(NodeSpec("recorder", [*python, "recorder", "-o", str(opts.record)], env))
+        if opts.live is not None:  # first: a viewer can connect while the others start
+            specs.insert(0, live_spec(opts.live, env))
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
             client = LabClient()
             try:
                 client.prepare_ps()
                 if opts.record:
                     client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
+                if opts.live is not None:
+                    client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC),
+                                         node=live.DATA_NODE_NAME)
                 client.start_ns()
                 result = client.wait_result(result_file, procs, limit)
             except HSTestError as exc:
@@ -282,10 +296,18 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
                 if opts.record:
                     client.drain(DRAIN_S)
                 client.close()
+    if opts.live is not None:
+        result["live"] = f"ws://127.0.0.1:{opts.live}"
     if opts.record:  # closed by the recorder on SIGINT when running_nodes stopped it
         result["bag"] = str(opts.record)
         result.update(recorded_streams(opts.record, int(result.get("step") or 0)))
     return result
+
+
+def live_spec(port: int, env: dict[str, str]) -> NodeSpec:
+    """The live view (``sstp live``, localhost only) as a node process of a launcher."""
+    return NodeSpec("live", [sys.executable, "-m", "sstp_ros.cli", "live", "--port", str(port)],
+                    env)
 
 
 def recorded_streams(bag_dir: Path, steps: int) -> dict[str, object]:

@@ -194,6 +194,61 @@ class BagThread:
         return self._closed
 
 
+@dataclass(frozen=True)
+class DiscoveredTopic:
+    """A topic that passed the filter, has publishers and an installed message definition."""
+
+    topic: str
+    msgtype: str
+    msg_class: type
+    offered: list[QoSProfile]  # the publishers' offered profiles (they decide our QoS)
+    type_hash: str  # RIHS01 hash the publishers advertise ("" when invalid)
+
+
+class TopicDiscovery:
+    """Polls a node's graph for new topics to take raw (the recorder and ``sstp live``).
+
+    Each topic is reported once, as soon as it has a publisher; topics with several types or
+    whose definition is not installed are skipped once, with a warning on the node's log.
+    """
+
+    def __init__(self, node: Node, select: TopicFilter) -> None:
+        self._node = node
+        self._select = select
+        self._seen: set[str] = set()
+
+    def new_topics(self) -> list[DiscoveredTopic]:
+        found = []
+        for topic, types in self._node.get_topic_names_and_types():
+            if topic in self._seen or not self._select(topic):
+                continue
+            if len(types) != 1:
+                self._skip(topic, f"has several types {types}")
+                continue
+            publishers = self._node.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue  # take it once someone publishes: their QoS decides ours
+            msgtype = types[0]
+            type_hash = str(publishers[0].topic_type_hash)
+            try:
+                msg_class = _message_class(msgtype)
+                # Resolve the definition now, on this thread, so a missing .msg is a warning
+                # here rather than a crash in a writer thread.
+                bag.msg_definitions.full_definition(msgtype)
+            except (DefinitionNotFoundError, ImportError, AttributeError, ValueError) as exc:
+                self._skip(topic, f"type {msgtype} unavailable: {exc}")
+                continue
+            self._seen.add(topic)
+            found.append(DiscoveredTopic(topic, msgtype, msg_class,
+                                         [p.qos_profile for p in publishers],
+                                         "" if type_hash == "INVALID" else type_hash))
+        return found
+
+    def _skip(self, topic: str, reason: str) -> None:
+        self._seen.add(topic)
+        self._node.get_logger().warning(f"not taking {topic}: {reason}")
+
+
 class Recorder(Node):
     """Discovers topics and feeds their raw messages to a :class:`BagThread`."""
 
@@ -208,10 +263,9 @@ class Recorder(Node):
         super().__init__(NODE_NAME)
         self._sink = sink
         self._put = sink.items.put
-        self._select = select
+        self._discovery = TopicDiscovery(self, select)
         self._depth = depth
         self._subs: dict[str, object] = {}
-        self._skipped: set[str] = set()
         self.discover()
         self._timer = self.create_timer(discovery_period, self.discover)
         # per-test bags: set ``next_bag`` then call ``~/split`` ("" = record nothing)
@@ -232,42 +286,17 @@ class Recorder(Node):
 
     def discover(self) -> None:
         """Subscribe to every selected topic that now has a publisher."""
-        for topic, types in self.get_topic_names_and_types():
-            if topic in self._subs or topic in self._skipped or not self._select(topic):
-                continue
-            if len(types) != 1:
-                self._skip(topic, f"has several types {types}")
-                continue
-            publishers = self.get_publishers_info_by_topic(topic)
-            if not publishers:
-                continue  # subscribe once someone publishes: their QoS decides ours
-            msgtype = types[0]
-            offered = [p.qos_profile for p in publishers]
-            type_hash = str(publishers[0].topic_type_hash)
-            try:
-                msg_class = _message_class(msgtype)
-                # Resolve the definition now, on this thread, so a missing .msg is a warning
-                # here rather than a crash in the writer thread.
-                bag.msg_definitions.full_definition(msgtype)
-            except (DefinitionNotFoundError, ImportError, AttributeError, ValueError) as exc:
-                self._skip(topic, f"type {msgtype} unavailable: {exc}")
-                continue
-            self._put(
-                _NewTopic(
-                    topic,
-                    msgtype,
-                    [offered_qos_dict(q) for q in offered],
-                    "" if type_hash == "INVALID" else type_hash,
-                )
-            )
-            self._subs[topic] = self.create_subscription(
-                msg_class,
-                topic,
-                self._callback(topic),
-                recording_qos(offered, self._depth),
+        for t in self._discovery.new_topics():
+            self._put(_NewTopic(t.topic, t.msgtype, [offered_qos_dict(q) for q in t.offered],
+                                t.type_hash))
+            self._subs[t.topic] = self.create_subscription(
+                t.msg_class,
+                t.topic,
+                self._callback(t.topic),
+                recording_qos(t.offered, self._depth),
                 raw=True,
             )
-            self.get_logger().info(f"recording {topic} [{msgtype}]")
+            self.get_logger().info(f"recording {t.topic} [{t.msgtype}]")
 
     def _callback(self, topic: str) -> Callable[[bytes, dict], None]:
         put = self._put
@@ -276,10 +305,6 @@ class Recorder(Node):
             put((topic, data, info["received_timestamp"], info["source_timestamp"]))
 
         return on_message
-
-    def _skip(self, topic: str, reason: str) -> None:
-        self._skipped.add(topic)
-        self.get_logger().warning(f"not recording {topic}: {reason}")
 
 
 def _message_class(msgtype: str) -> type:

@@ -1,0 +1,298 @@
+"""Live node ``live``: every topic of the domain to Foxglove over WebSocket (``sstp live``).
+
+foxglove_bridge is C++ and not on PyPI; foxglove-sdk (PyPI) provides the WebSocket server
+(subprotocol ``foxglove.sdk.v1``), and this node feeds it. Topics are found exactly as the
+recorder finds them (:class:`~sstp_ros.nodes.recorder.TopicDiscovery`: same filters, hidden
+topics skipped) and each one becomes a Foxglove channel with the schema the bags carry (name
+``pkg/msg/Type``, encoding ``ros2msg``, the full definition of
+:mod:`sstp_ros.msg_definitions`) and message encoding ``cdr``. Messages go out as DDS
+delivered them (``raw=True``), with log time = receive time, as in a bag: a layout made for a
+recorded test works live and vice versa.
+
+It never back-pressures the HS loop: readers are best effort and KEEP_LAST (a deep queue, so
+a stall of this process costs it its own oldest samples, never a publisher's time), and a
+thread of their own takes them (:class:`~sstp_ros.nodes.runtime.DataPath`, no executor). Only
+latched topics (every publisher transient-local, e.g. /hs/experiment) are read reliable and
+transient-local, so a late viewer still sees the current experiment.
+
+What is lost is reported on ``/diagnostics`` (status ``live: foxglove bridge``): per topic the
+samples this node never received (gaps in the publishers' sequence numbers, counted on topics
+with one publisher), and each time the SDK found a viewer's queue full and dropped its oldest
+messages (foxglove-sdk reports these events, at most once per 30 s, but not how many messages
+they dropped). The per-viewer queue (``--backlog``, default 8192 messages) holds 4 s of the two
+1 kHz HS streams, so one local viewer keeps up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import re
+import sys
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+
+from sstp_ros import contract as c
+from sstp_ros import msg_definitions
+from sstp_ros.nodes.recorder import TopicDiscovery, TopicFilter
+from sstp_ros.nodes.runtime import SWITCH_INTERVAL_S, DataPath
+
+NODE_NAME = "live"
+DATA_NODE_NAME = f"{NODE_NAME}_data"  # the node whose subscriptions carry the bridged topics
+STATUS_NAME = f"{NODE_NAME}: foxglove bridge"
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8765
+#: Messages queued per viewer before the SDK drops the oldest: 4 s of two 1 kHz streams.
+DEFAULT_BACKLOG = 8192
+DEFAULT_DEPTH = 1000  # DDS reader queue per topic: 1 s at 1 kHz
+DEFAULT_DISCOVERY_PERIOD = 0.2
+DIAGNOSTICS_PERIOD = 1.0
+#: The SDK's logger for "outbox for client ADDR full" (it then drops that viewer's oldest).
+SDK_QUEUE_LOGGER = "foxglove.websocket.connected_client.send_lossy"
+
+
+def check_port(port: int, host: str = DEFAULT_HOST) -> None:
+    """ValueError naming the port if the live view could not listen on it (checked before a
+    launcher starts anything)."""
+    import socket
+
+    if not 0 <= port <= 65535:
+        raise ValueError(f"--live {port} is not a TCP port")
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind((host, port))
+        except OSError as exc:
+            raise ValueError(f"--live {port}: cannot listen on {host}:{port} ({exc.strerror})"
+                             ) from None
+
+
+def live_qos(offered: Sequence[QoSProfile], depth: int = DEFAULT_DEPTH) -> QoSProfile:
+    """Best effort, volatile, KEEP_LAST ``depth``; reliable transient-local for latched topics."""
+    latched = bool(offered) and all(
+        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if latched else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+@dataclass
+class TopicCount:
+    """Messages bridged on one topic and samples never received (publisher sequence gaps)."""
+
+    received: int = 0
+    lost: int = 0
+    single_writer: bool = True  # gaps are only meaningful with one publisher
+    _last_seq: int | None = None
+
+    def count(self, seq: int | None) -> None:
+        self.received += 1
+        if seq is None or not self.single_writer:
+            self._last_seq = None
+            return
+        if self._last_seq is not None and seq > self._last_seq + 1:
+            self.lost += seq - self._last_seq - 1
+        self._last_seq = seq  # a smaller one: a new publisher (e.g. a restarted PS)
+
+
+class QueueFullCounter(logging.Handler):
+    """Counts the SDK's "outbox for client ... full" reports (each: oldest messages dropped)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.events = 0
+        self.last = ""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = record.getMessage()
+        if "full" in text:
+            self.events += 1
+            self.last = text
+
+
+class Viewers:
+    """foxglove-sdk ServerListener: which viewer (client id) subscribed to which topics."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._subs: dict[int, set[str]] = {}
+
+    def on_subscribe(self, client, channel) -> None:
+        with self._lock:
+            self._subs.setdefault(client.id, set()).add(channel.topic)
+
+    def on_unsubscribe(self, client, channel) -> None:
+        with self._lock:
+            topics = self._subs.get(client.id, set())
+            topics.discard(channel.topic)
+            if not topics:
+                self._subs.pop(client.id, None)
+
+    def counts(self) -> tuple[int, int]:
+        """(viewers with a subscription, subscriptions)."""
+        with self._lock:
+            return len(self._subs), sum(len(t) for t in self._subs.values())
+
+
+class LiveBridge(Node):
+    """Discovers topics (main thread) and bridges their raw messages (its data node's thread)."""
+
+    def __init__(self, select: TopicFilter, url: str, queue_full: QueueFullCounter,
+                 viewers: Viewers, *, depth: int = DEFAULT_DEPTH,
+                 discovery_period: float = DEFAULT_DISCOVERY_PERIOD) -> None:
+        super().__init__(NODE_NAME)
+        self.hs_node = rclpy.create_node(DATA_NODE_NAME, context=self.context)
+        self._discovery = TopicDiscovery(self, select)
+        self._depth = depth
+        self._url, self._queue_full, self._viewers = url, queue_full, viewers
+        self._channels: dict[str, object] = {}
+        self._counts: dict[str, TopicCount] = {}
+        self._diag = self.create_publisher(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC,
+                                           c.DIAGNOSTICS_QOS)
+        self.discover()
+        self.create_timer(discovery_period, self.discover)
+        self.create_timer(DIAGNOSTICS_PERIOD, self.report)
+
+    def discover(self) -> None:
+        import foxglove
+
+        for t in self._discovery.new_topics():
+            schema = foxglove.Schema(
+                name=msg_definitions.normalize_type(t.msgtype), encoding="ros2msg",
+                data=msg_definitions.full_definition(t.msgtype).encode())
+            channel = foxglove.Channel(t.topic, schema=schema, message_encoding="cdr")
+            self._channels[t.topic] = channel
+            count = self._counts[t.topic] = TopicCount()
+            self.hs_node.create_subscription(t.msg_class, t.topic, self._callback(channel, count),
+                                             live_qos(t.offered, self._depth), raw=True)
+            self.get_logger().info(f"bridging {t.topic} [{t.msgtype}]")
+        for topic, count in self._counts.items():
+            count.single_writer = self.count_publishers(topic) <= 1
+
+    @staticmethod
+    def _callback(channel, count: TopicCount) -> Callable[[bytes, dict], None]:
+        log = channel.log
+
+        def on_message(data: bytes, info: dict) -> None:
+            count.count(info.get("publication_sequence_number"))
+            log(data, log_time=info["received_timestamp"])
+
+        return on_message
+
+    def status(self) -> tuple[int, str, dict[str, object]]:
+        """(level, message, values) of this node's DiagnosticStatus."""
+        viewers, subscriptions = self._viewers.counts()
+        lost = sum(n.lost for n in self._counts.values())
+        values: dict[str, object] = {
+            "url": self._url, "topics": len(self._channels), "viewers": viewers,
+            "subscriptions": subscriptions,
+            "received": sum(n.received for n in self._counts.values()), "lost": lost,
+            "viewer_queue_full_events": self._queue_full.events,
+        }
+        for topic, n in sorted(self._counts.items()):
+            values[f"received {topic}"] = n.received
+            values[f"lost {topic}"] = n.lost if n.single_writer else "n/a (several publishers)"
+        problems = []
+        if lost:
+            problems.append(f"{lost} samples never received")
+        if self._queue_full.events:
+            problems.append(f"viewer queue full {self._queue_full.events} times "
+                            f"({self._queue_full.last}): oldest messages dropped")
+        return (c.WARN if problems else c.OK), "; ".join(problems) or "bridging", values
+
+    def report(self) -> None:
+        level, message, values = self.status()
+        status = c.diagnostic_status(STATUS_NAME, level, message, values)
+        self._diag.publish(c.diagnostic_array([status], self.get_clock().now().to_msg()))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sstp live",
+        description="Bridge every topic of the ROS domain to Foxglove (WebSocket, foxglove-sdk).")
+    p.add_argument("--host", default=DEFAULT_HOST,
+                   help="address to bind (default 127.0.0.1, this machine only; 0.0.0.0 "
+                        "exposes the live view, unauthenticated, to the whole network)")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help="TCP port (0: any free one)")
+    p.add_argument("--topics", nargs="+", default=[], metavar="T", help="only these topics")
+    p.add_argument("--regex", "-e", help="only topics matching this regex")
+    p.add_argument("--exclude", "-x", help="skip topics matching this regex")
+    p.add_argument("--backlog", type=int, default=DEFAULT_BACKLOG,
+                   help="messages queued per viewer before the oldest are dropped")
+    p.add_argument("--depth", type=int, default=DEFAULT_DEPTH, help="DDS reader queue depth")
+    p.add_argument("--discovery-period", type=float, default=DEFAULT_DISCOVERY_PERIOD,
+                   help="seconds between graph polls for new topics")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Bridge until SIGINT/SIGTERM; prints ``contract.ready_line('live')`` and the URL."""
+    import foxglove
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(remove_ros_args(argv))
+    if not 0 <= args.port <= 65535:
+        parser.error(f"--port {args.port} is not a TCP port")
+    if args.backlog < 1 or args.depth < 1:
+        parser.error("--backlog and --depth must be >= 1")
+    try:
+        select = TopicFilter(frozenset(args.topics),
+                             re.compile(args.regex) if args.regex else None,
+                             re.compile(args.exclude) if args.exclude else None)
+    except re.error as exc:
+        parser.error(f"bad regex: {exc}")
+    logging.basicConfig(level=logging.INFO, format="[%(name)s] %(message)s")
+    queue_full = QueueFullCounter()
+    logging.getLogger(SDK_QUEUE_LOGGER).addHandler(queue_full)
+    viewers = Viewers()
+    try:
+        server = foxglove.start_server(name="sstp_ros", host=args.host, port=args.port,
+                                       server_listener=viewers,
+                                       message_backlog_size=args.backlog)
+    except Exception as exc:  # the SDK raises its own error type (e.g. port in use)
+        print(f"sstp live: cannot serve on {args.host}:{args.port}: {exc}", file=sys.stderr)
+        return 2
+    url = f"ws://{args.host}:{server.port}"
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    rclpy.init(args=argv)
+    node = data_path = None
+    executor = SingleThreadedExecutor()
+    try:
+        node = LiveBridge(select, url, queue_full, viewers, depth=args.depth,
+                          discovery_period=args.discovery_period)
+        executor.add_node(node)
+        data_path = DataPath(node.hs_node)
+        data_path.start()
+        print(c.ready_line(NODE_NAME), flush=True)
+        print(f"live view on {url} (Foxglove: Open connection > Foxglove WebSocket)", flush=True)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        if data_path is not None:
+            data_path.shutdown()
+        if node is not None:
+            level, message, values = node.status()
+            print(f"live closed: {values['received']} messages bridged, {values['lost']} lost, "
+                  f"{values['viewer_queue_full_events']} viewer-queue-full events", flush=True)
+            node.hs_node.destroy_node()
+            node.destroy_node()
+        server.stop()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
