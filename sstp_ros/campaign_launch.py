@@ -22,7 +22,7 @@ from pathlib import Path
 import yaml
 
 from sstp_ros.campaign import load_campaign
-from sstp_ros.hs_test import node_env, ros_args
+from sstp_ros.hs_test import live_spec, node_env, ros_args
 from sstp_ros.nodes.realtime import launcher_env
 from sstp_ros.processes import (
     NodeSpec,
@@ -38,7 +38,8 @@ MAX_PS_RESTARTS = 3
 
 def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
                      resume: bool = False, ps: str = "emulator", watchdog_timeout: float = 2.0,
-                     mc_cache: str = "runs/cache", progress=None) -> dict:
+                     mc_cache: str = "runs/cache", progress=None, live: int | None = None) -> dict:
+    """``live``: port of a live view (``sstp live``) started first and stopped with the rest."""
     import json
 
     ccfg, ecfg = load_campaign(config)  # ConfigError names file and key; nothing started yet
@@ -46,6 +47,10 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
         raise ValueError(f"--time-scale = {time_scale} must be >= 0")
     if ps not in ("emulator", "external"):
         raise ValueError(f"--ps must be 'emulator' or 'external', got {ps!r}")
+    if live is not None:
+        from sstp_ros.nodes.live import check_port
+
+        check_port(live)
     out.mkdir(parents=True, exist_ok=True)
     if (out / "campaign.json").exists() and not resume:
         raise FileExistsError(f"{out / 'campaign.json'} exists: use --resume or another --out")
@@ -71,6 +76,8 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     if resume:
         supervisor.append("--resume")
     specs.append(NodeSpec("supervisor", supervisor, env, ready_timeout=60.0))
+    if live is not None:  # first: a viewer connects while the others start
+        specs.insert(0, live_spec(live, env))
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
     start = time.perf_counter()
@@ -80,6 +87,8 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     with running_nodes(specs, pid_file=out / "pids.json", log_dir=logs) as procs:
         sup, seen, dead = procs["supervisor"], 0, set()
         say = progress or (lambda line: None)
+        if live is not None:
+            say(f"live view on ws://127.0.0.1:{live}")
         restarts = 0
         while True:
             ps_proc = procs.get("ps")

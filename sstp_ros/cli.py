@@ -92,6 +92,8 @@ def cmd_campaign(args) -> int:
         if args.offline:
             from sstp_ros.campaign import run_offline
 
+            if args.live is not None:
+                raise ValueError("--live needs the campaign over DDS (not --offline)")
             summary = run_offline(args.config, out, resume=args.resume, seed=args.seed,
                                   mc_cache=args.mc_cache, progress=progress)
             summary["ok"] = True
@@ -103,7 +105,8 @@ def cmd_campaign(args) -> int:
             summary = run_dds_campaign(args.config, out, time_scale=args.time_scale,
                                        resume=args.resume, ps=args.ps,
                                        watchdog_timeout=args.watchdog_timeout,
-                                       mc_cache=args.mc_cache, progress=progress)
+                                       mc_cache=args.mc_cache, progress=progress,
+                                       live=args.live)
     except (ValueError, FileExistsError) as exc:
         print(f"sstp: {exc}", file=sys.stderr)
         return 2
@@ -363,6 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="abort a test when a measurement is this late [s]")
     sp.add_argument("--seed", type=int, default=None, help="override protocol.seed (offline)")
     sp.add_argument("--mc-cache", default="runs/cache", help="Monte Carlo map cache")
+    live_flag(sp)
     sp.set_defaults(func=cmd_campaign)
     return p
 

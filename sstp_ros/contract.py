@@ -86,6 +86,15 @@ EXPERIMENT_QOS = QoSProfile(
 )
 
 
+#: The campaign view (``docs/live.md``): the supervisor publishes, after each refit of the
+#: protocol, the campaign state as JSON (std_msgs/String) and per discrepancy a PNG of its
+#: surrogate (sensor_msgs/CompressedImage on SURROGATE_TOPIC_PREFIX + response name). Latched
+#: like /hs/experiment, so a viewer that connects between tests sees the current state.
+CAMPAIGN_TOPIC = "/sstp/campaign"
+SURROGATE_TOPIC_PREFIX = "/sstp/surrogate/"
+CAMPAIGN_QOS = EXPERIMENT_QOS
+
+
 def experiment_text(experiment: Mapping, **test: object) -> str:
     """The /hs/experiment payload: {"test": test id, Vp, Tp, time scale...,
     "experiment": the whole experiment config as JSON-able data}."""

@@ -12,7 +12,7 @@ import json
 import struct
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 MESSAGE_DATA = 1
@@ -22,10 +22,14 @@ _HEADER = struct.Struct("<BIQ")
 class HeadlessViewer:
     """Connects (retrying until ``connect_timeout``) and collects messages on a thread."""
 
-    def __init__(self, url: str, topics: Iterable[str] | None = None,
+    def __init__(self, url: str, topics: Iterable[str] | Callable[[str], bool] | None = None,
                  connect_timeout: float = 30.0) -> None:
+        """``topics``: the names to subscribe to, a predicate on names, or None for all."""
         self.url = url
-        self.topics = None if topics is None else set(topics)
+        if topics is None or callable(topics):
+            self.wanted = topics or (lambda topic: True)
+        else:
+            self.wanted = set(topics).__contains__
         self.connect_timeout = connect_timeout
         #: topic -> [(log_time_ns, payload)], in arrival order
         self.messages: dict[str, list[tuple[int, bytes]]] = {}
@@ -99,7 +103,7 @@ class HeadlessViewer:
         subscriptions = []
         for channel in message["channels"]:
             topic = channel["topic"]
-            if topic in self.subscribed or (self.topics is not None and topic not in self.topics):
+            if topic in self.subscribed or not self.wanted(topic):
                 continue
             sub_id = len(by_sub) + 1
             by_sub[sub_id] = topic

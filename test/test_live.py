@@ -93,3 +93,71 @@ def test_viewer_gets_every_step_of_a_real_time_hs_test(ros_env_vars, tmp_path):
         assert all(s % dt_ns == 0 for s in got)
         print(f"{topic}: {len(got)} of {steps} steps ({100 * len(got) / steps:.2f} %)")
         assert len(got) >= 0.99 * steps, topic
+
+
+@pytest.mark.ros(limit=240)
+def test_campaign_view_one_surrogate_image_per_refit_live_and_in_the_bags(ros_env_vars,
+                                                                           tmp_path):
+    from sstp_ros import bag
+
+    exp = yaml.safe_load(DEFAULT_EXPERIMENT.read_text())
+    exp["simulation"]["duration"] = 2.0
+    (tmp_path / "exp.yaml").write_text(yaml.safe_dump(exp))
+    camp = yaml.safe_load((DEFAULT_EXPERIMENT.parent / "verification2.yaml").read_text())
+    camp["experiment"] = "exp.yaml"
+    camp["protocol"].update(max_tests=6, min_tests=6, n_candidates=256)
+    camp["report"].update(mc_grid=5, figures=False)
+    (tmp_path / "campaign.yaml").write_text(yaml.safe_dump(camp))
+    port, out = free_port(), tmp_path / "run"
+    viewer = HeadlessViewer(f"ws://127.0.0.1:{port}",
+                            lambda topic: topic.startswith("/sstp/")).start()
+    argv = [sys.executable, "-m", "sstp_ros.cli", "campaign", "--config",
+            str(tmp_path / "campaign.yaml"), "--out", str(out), "--mc-cache",
+            str(tmp_path / "cache"), "--json", "--live", str(port)]
+    try:
+        proc = subprocess.run(argv, env=ros_env_vars, capture_output=True, text=True,
+                              timeout=220)
+    finally:
+        viewer.stop()
+    assert proc.returncode == 0, proc.stderr
+    assert f"live view on ws://127.0.0.1:{port}" in proc.stderr
+    assert viewer.error is None, viewer.error
+    n_tests, n_init = json.loads(proc.stdout.splitlines()[-1])["n_tests"], 4
+    assert n_tests == 6
+
+    states = [json.loads(_string(p)) for _t, p in viewer.messages[c.CAMPAIGN_TOPIC]]
+    assert [s["n_tests"] for s in states] == list(range(n_tests + 1))  # before each, final
+    assert all("stopping_quantity" in s for s in states[n_init:])
+    assert states[-1]["stop"] == "budget" and states[-1]["next"] is None
+    for name in ("peak_du", "peak_r", "energy"):
+        topic = c.SURROGATE_TOPIC_PREFIX + name
+        assert viewer.channels[topic]["schemaName"] == "sensor_msgs/msg/CompressedImage"
+        images = [_image(p) for _t, p in viewer.messages[topic]]
+        # one per refit: before every test after the initial design, and the final one
+        assert len(images) == n_tests - n_init + 1, name
+        assert all(fmt == "png" and data[:8] == b"\x89PNG\r\n\x1a\n" for fmt, data in images)
+
+    tests = json.loads((out / "campaign.json").read_text())["tests"]
+    for t in tests:  # each bag holds the state (and surrogates) that chose its test
+        counts = dict.fromkeys((c.CAMPAIGN_TOPIC, c.SURROGATE_TOPIC_PREFIX + "peak_du"), 0)
+        for topic, _log, _pub, msg in bag.read_decoded(out / t["bag"], topics=list(counts)):
+            counts[topic] += 1
+            if topic == c.CAMPAIGN_TOPIC:
+                assert json.loads(msg.data)["n_tests"] == t["id"]
+        assert counts == {c.CAMPAIGN_TOPIC: 1,
+                          c.SURROGATE_TOPIC_PREFIX + "peak_du": int(t["id"] >= n_init)}, t["id"]
+
+
+def _string(payload: bytes) -> str:
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+
+    return deserialize_message(payload, String).data
+
+
+def _image(payload: bytes) -> tuple[str, bytes]:
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import CompressedImage
+
+    msg = deserialize_message(payload, CompressedImage)
+    return msg.format, bytes(msg.data)

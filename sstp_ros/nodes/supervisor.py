@@ -111,6 +111,47 @@ class SupervisorClient(LabClient):
         self.diag.publish(c.diagnostic_array([status], self.node.get_clock().now().to_msg()))
 
 
+class CampaignView:
+    """The campaign state and surrogate images on their topics (``sstp_ros.report.live_campaign``).
+
+    Rendered before a test's PS is prepared, published once its bag is open: every test's bag
+    carries the state (and the surrogates) that chose it, and nothing is drawn while a test
+    runs.
+    """
+
+    def __init__(self, node, campaign: Campaign) -> None:
+        from sensor_msgs.msg import CompressedImage
+        from std_msgs.msg import String
+
+        self.campaign = campaign
+        self._string, self._image = String, CompressedImage
+        self._clock = node.get_clock()
+        self._state = node.create_publisher(String, c.CAMPAIGN_TOPIC, c.CAMPAIGN_QOS)
+        self._images = {name: node.create_publisher(CompressedImage,
+                                                    c.SURROGATE_TOPIC_PREFIX + name,
+                                                    c.CAMPAIGN_QOS)
+                        for name in campaign.ccfg.protocol.objectives}
+        self._pending: list[tuple[object, object]] = []
+
+    def prepare(self) -> None:
+        from array import array
+
+        from sstp_ros.report.live_campaign import campaign_state, surrogates
+
+        stamp = self._clock.now().to_msg()
+        self._pending = [(self._state, self._string(data=json.dumps(campaign_state(
+            self.campaign))))]
+        for name, png in surrogates(self.campaign).items():
+            image = self._image(format="png", data=array("B", png))
+            image.header.stamp, image.header.frame_id = stamp, "sstp"
+            self._pending.append((self._images[name], image))
+
+    def publish(self) -> None:
+        for publisher, msg in self._pending:
+            publisher.publish(msg)
+        self._pending = []
+
+
 def recorded_responses(bag_dir: Path) -> tuple[dict[str, float], int]:
     """The three responses recomputed from a bag's /hs/measurement stream, and its count."""
     du, r, names = [], [], set()
@@ -134,6 +175,7 @@ class DDSTestRunner:
         self.client, self.experiment, self.out_dir = client, experiment, out_dir
         self.time_scale, self.watchdog_timeout = time_scale, watchdog_timeout
         self.limit = 60.0 + 0.01 * n_steps * (1 + time_scale)
+        self.view: CampaignView | None = None  # set once the campaign exists
         self._tmp = Path(tempfile.mkdtemp(prefix="sstp-supervisor-"))
 
     def __call__(self, test_id: int, vp: float, tp: float, seed: int) -> dict:
@@ -146,6 +188,8 @@ class DDSTestRunner:
             bag_dir.rmdir()
         result_file = self._tmp / f"result_{test_id:03d}.json"
         result_file.unlink(missing_ok=True)  # a retry must not read the failed attempt's result
+        if self.view is not None:
+            self.view.prepare()
         client.set_parameters(NS_NODE_NAME, {
             "config": str(self.experiment), "vp": vp, "tp": tp, "test_id": f"test_{test_id:03d}",
             "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,
@@ -153,6 +197,8 @@ class DDSTestRunner:
         })
         client.prepare_ps_for_test(seed)
         client.split(bag_dir)
+        if self.view is not None:
+            self.view.publish()
         try:
             client.start_ns()
             result = self._wait(result_file)
@@ -235,6 +281,7 @@ def main(argv: list[str] | None = None) -> int:
 
         campaign = Campaign(ccfg, ecfg, args.out, runner, resume=args.resume,
                             retry_on=(HSTestError,), on_failure=retry)
+        runner.view = CampaignView(client.node, campaign)
 
         def progress(line: str) -> None:
             print(line, flush=True)
@@ -246,6 +293,8 @@ def main(argv: list[str] | None = None) -> int:
                                       for k, v in campaign.maxima().items()}}, message=line)
 
         campaign.run(progress)
+        runner.view.prepare()  # the final state (live only: no bag is open)
+        runner.view.publish()
         summary = write_campaign_report(campaign, cached_mc_map(ecfg, ccfg.report.mc_grid,
                                                                 args.mc_cache))
         summary["ok"] = True
