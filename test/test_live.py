@@ -161,3 +161,32 @@ def _image(payload: bytes) -> tuple[str, bytes]:
 
     msg = deserialize_message(payload, CompressedImage)
     return msg.format, bytes(msg.data)
+
+
+def test_shipped_layout_names_only_topics_and_statuses_that_exist():
+    import re
+
+    from sstp_ros.nodes.ns_node import STATUS_NAME as NS_STATUS
+    from sstp_ros.physics.responses import RESPONSE_NAMES
+
+    layout = json.loads((DEFAULT_EXPERIMENT.parent / "foxglove" / "sstp_ros.json").read_text())
+    scripts = {re.search(r'output = "([^"]+)"', n["sourceCode"]).group(1): n["sourceCode"]
+               for n in layout["userNodes"].values()}
+    known = {c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC, c.DIAGNOSTICS_TOPIC, c.CAMPAIGN_TOPIC,
+             *(c.SURROGATE_TOPIC_PREFIX + name for name in RESPONSE_NAMES), *scripts}
+    for source in scripts.values():
+        inputs = json.loads(re.search(r"inputs = (\[[^\]]*\])", source).group(1))
+        assert set(inputs) <= known, inputs
+    used = set()
+    for panel in layout["configById"].values():
+        paths = [s["value"] for s in panel.get("paths", [])]
+        paths += [panel[k] for k in ("topicToRender", "topicPath") if k in panel]
+        paths += [panel[k]["value"] for k in ("xAxisPath",) if k in panel]
+        paths += [panel["imageMode"]["imageTopic"]] if "imageMode" in panel else []
+        used |= {re.match(r"(/[^.]+)", p).group(1) for p in paths}
+        if "selectedName" in panel:
+            assert panel["selectedName"] in (c.PS_STATUS_NAME, NS_STATUS)
+    assert used <= known, used - known
+    assert {c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC, c.CAMPAIGN_TOPIC} <= used
+    tabs = layout["configById"][layout["layout"]]["tabs"]
+    assert [t["title"] for t in tabs] == ["HS test", "Campaign", "Diagnostics"]
