@@ -190,3 +190,145 @@ def test_shipped_layout_names_only_topics_and_statuses_that_exist():
     assert {c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC, c.CAMPAIGN_TOPIC} <= used
     tabs = layout["configById"][layout["layout"]]["tabs"]
     assert [t["title"] for t in tabs] == ["HS test", "Campaign", "Diagnostics"]
+
+
+class LiveStatus:
+    """This process's publisher of a test topic, and the live node's status on /diagnostics."""
+
+    def __init__(self, context: object, topic: str, msg_type: type) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        from sstp_ros.nodes.live import STATUS_NAME
+
+        self.node = Node("test_live_source", context=context)
+        self.pub = self.node.create_publisher(msg_type, topic, 10)
+        self.values: dict[str, str] = {}
+        self.level = None
+
+        def on_diag(msg) -> None:
+            for status in msg.status:
+                if status.name == STATUS_NAME:
+                    self.values = {kv.key: kv.value for kv in status.values}
+                    self.level = c.diagnostic_level(status)
+
+        self.node.create_subscription(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, on_diag,
+                                      c.DIAGNOSTICS_QOS)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, predicate, timeout: float, what: str) -> None:
+        import time
+
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert time.monotonic() < deadline, f"{what} not within {timeout} s: {self.values}"
+            self.executor.spin_once(timeout_sec=0.05)
+
+
+def start_live(env: dict, tmp_path: Path, *extra: str):
+    import re
+
+    from sstp_ros.processes import NodeSpec, start_node
+
+    proc = start_node(NodeSpec("live", [sys.executable, "-m", "sstp_ros.cli", "live",
+                                        "--port", "0", *extra], env), tmp_path)
+    proc_url = None
+    for _ in range(100):
+        if (m := re.search(r"live view on (ws://\S+)", proc.log())):
+            proc_url = m.group(1)
+            break
+        threading.Event().wait(0.05)
+    assert proc_url, proc.log()
+    return proc, proc_url
+
+
+@pytest.mark.ros
+def test_samples_a_stalled_live_node_never_received_are_counted(ros_env_vars, rclpy_context,
+                                                                tmp_path):
+    import os
+    import signal
+    import time
+
+    from std_msgs.msg import String
+
+    from sstp_ros.nodes.live import DIAGNOSTICS_PERIOD
+    from sstp_ros.processes import stop_node
+
+    proc, _url = start_live(ros_env_vars, tmp_path, "--depth", "10")
+    source = LiveStatus(rclpy_context, "/live_test", String)
+    try:
+        source.spin_until(lambda: source.pub.get_subscription_count() >= 1, 20.0,
+                          "live subscription")
+        sent, deadline = 0, time.monotonic() + 20.0
+        while source.values.get("received /live_test", "0") == "0":  # until matched
+            assert time.monotonic() < deadline, source.values
+            source.pub.publish(String(data="x"))
+            sent += 1
+            end = time.monotonic() + 0.2
+            while time.monotonic() < end:
+                source.executor.spin_once(timeout_sec=0.02)
+        end = time.monotonic() + 2.5 * DIAGNOSTICS_PERIOD  # a report after the last one sent
+        while time.monotonic() < end:
+            source.executor.spin_once(timeout_sec=0.02)
+        # sent before the reader matched: not the live node's loss
+        unmatched = sent - int(source.values["received /live_test"])
+        os.kill(proc.pid, signal.SIGSTOP)  # a stalled process: its reader queue overflows
+        try:
+            for _ in range(1000):  # ~0.7 s: well inside the 3 s participant lease
+                source.pub.publish(String(data="x" * 100))
+                sent += 1
+                time.sleep(0.0005)
+        finally:
+            os.kill(proc.pid, signal.SIGCONT)
+        time.sleep(0.5)
+        source.pub.publish(String(data="last"))
+        sent += 1
+
+        def accounted() -> bool:
+            v = source.values
+            return (v.get("lost /live_test", "0") != "0" and int(v["received /live_test"])
+                    + int(v["lost /live_test"]) == sent - unmatched)
+
+        source.spin_until(accounted, 20.0, "received + lost == sent")
+        assert source.level == c.WARN
+        print(f"sent {sent}: received {source.values['received /live_test']}, "
+              f"lost {source.values['lost /live_test']}")
+    finally:
+        stop_node(proc)
+
+
+@pytest.mark.ros
+def test_a_viewer_that_stops_reading_is_reported(ros_env_vars, rclpy_context, tmp_path):
+    import time
+
+    from websockets.sync.client import connect
+
+    from sstp_ros.live_viewer import SUBPROTOCOL
+    from sstp_ros.processes import stop_node
+
+    proc, url = start_live(ros_env_vars, tmp_path, "--backlog", "8", "--topics", "/big")
+    from std_msgs.msg import String
+
+    source = LiveStatus(rclpy_context, "/big", String)
+    try:
+        source.spin_until(lambda: source.pub.get_subscription_count() >= 1, 20.0,
+                          "live subscription")
+        with connect(url, subprotocols=[SUBPROTOCOL], max_size=None) as ws:
+            channel = None
+            while channel is None:  # server info, then the advertisement of /big
+                message = json.loads(ws.recv(timeout=10.0))
+                if message["op"] == "advertise":
+                    channel = message["channels"][0]["id"]
+            ws.send(json.dumps({"op": "subscribe",
+                                "subscriptions": [{"id": 1, "channelId": channel}]}))
+            payload = String(data="x" * 200_000)
+            deadline = time.monotonic() + 30.0
+            while source.values.get("viewer_queue_full_events", "0") == "0":
+                assert time.monotonic() < deadline, source.values  # we never read again
+                source.pub.publish(payload)
+                source.executor.spin_once(timeout_sec=0.01)
+            assert source.level == c.WARN
+            assert source.values["viewers"] == "1" and source.values["subscriptions"] == "1"
+    finally:
+        stop_node(proc)
