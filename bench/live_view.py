@@ -1,10 +1,11 @@
 """Does the live view disturb the HS loop? Real-time tests with and without ``sstp live``.
 
-Alternates real-time HS tests (1 kHz, emulated PS) without and with the live view, the latter
-with one headless viewer subscribed to every topic (what a Foxglove window showing the shipped
-layout costs, and more). Prints per run the late fraction, the round-trip latency p50/p99 and
-what the viewer received, beside a bare lock-step DDS round trip (``dds_roundtrip.py``)
-measured in the same run, and the load average. Figures, never assertions.
+Alternates real-time HS tests (1 kHz, emulated PS) without and with the live view (the order
+swapped every pair), the latter with one headless viewer subscribed to every topic (what a
+Foxglove window showing the shipped layout costs, and more). Prints per run the late
+fraction, the round-trip latency p50/p99 and what the viewer received, beside a bare
+lock-step DDS round trip (``dds_roundtrip.py``) measured in the same run, and the load
+average. Figures, never assertions.
 
     python bench/live_view.py [--duration 10] [--repeats 2]
 """
@@ -70,8 +71,8 @@ def main() -> int:
     print(f"bare lock-step round trip: median {bare['median_ms']:.3f} ms, p99 "
           f"{bare['p99_ms']:.3f} ms (load {load()})", flush=True)
     rows = []
-    for _ in range(args.repeats):
-        for live in (False, True):
+    for i in range(args.repeats):
+        for live in ((False, True) if i % 2 == 0 else (True, False)):  # no order effect
             before = load()
             r = hs_run(args.duration, live)
             rows.append((live, r))
