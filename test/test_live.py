@@ -125,19 +125,23 @@ def test_campaign_view_one_surrogate_image_per_refit_live_and_in_the_bags(ros_en
     n_tests, n_init = json.loads(proc.stdout.splitlines()[-1])["n_tests"], 4
     assert n_tests == 6
 
+    record = json.loads((out / "campaign.json").read_text())
+    tests = record["tests"]
+    # published before every attempt of a test (a retry under load repeats it), and at the end
+    attempts = [1 + sum(f["id"] == t["id"] for f in record["failed"]) for t in tests]
     states = [json.loads(_string(p)) for _t, p in viewer.messages[c.CAMPAIGN_TOPIC]]
-    assert [s["n_tests"] for s in states] == list(range(n_tests + 1))  # before each, final
-    assert all("stopping_quantity" in s for s in states[n_init:])
+    assert [s["n_tests"] for s in states] == [
+        t["id"] for t, k in zip(tests, attempts, strict=True) for _ in range(k)] + [n_tests]
+    assert all(("stopping_quantity" in s) == (s["n_tests"] >= n_init) for s in states)
     assert states[-1]["stop"] == "budget" and states[-1]["next"] is None
     for name in ("peak_du", "peak_r", "energy"):
         topic = c.SURROGATE_TOPIC_PREFIX + name
         assert viewer.channels[topic]["schemaName"] == "sensor_msgs/msg/CompressedImage"
         images = [_image(p) for _t, p in viewer.messages[topic]]
-        # one per refit: before every test after the initial design, and the final one
-        assert len(images) == n_tests - n_init + 1, name
+        # one per refit: before every test (attempt) after the initial design, and the last
+        assert len(images) == sum(attempts[n_init:]) + 1, name
         assert all(fmt == "png" and data[:8] == b"\x89PNG\r\n\x1a\n" for fmt, data in images)
 
-    tests = json.loads((out / "campaign.json").read_text())["tests"]
     for t in tests:  # each bag holds the state (and surrogates) that chose its test
         counts = dict.fromkeys((c.CAMPAIGN_TOPIC, c.SURROGATE_TOPIC_PREFIX + "peak_du"), 0)
         for topic, _log, _pub, msg in bag.read_decoded(out / t["bag"], topics=list(counts)):
