@@ -14,6 +14,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml") + ["config/fastdds_profile.xml"]),
+        (f"share/{PACKAGE}/config/foxglove", glob("config/foxglove/*.json")),
     ],
     python_requires=">=3.11,<3.12",
     install_requires=[
@@ -29,8 +30,9 @@ setup(
         "pyyaml>=6.0",
         "pydantic>=2.6",
         "numba>=0.59",
+        "foxglove-sdk>=0.30",
     ],
-    extras_require={"test": ["pytest>=8", "ruff>=0.5", "rosbags>=0.10"]},
+    extras_require={"test": ["pytest>=8", "ruff>=0.5", "rosbags>=0.10", "websockets>=12"]},
     zip_safe=True,
     maintainer="sstp_ros developers",
     maintainer_email="dev@sstp-ros.local",

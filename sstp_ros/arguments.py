@@ -59,6 +59,9 @@ def int_at_least(low: int) -> Callable[[str], int]:
     return _bounded(_int, lambda v: v >= low, f">= {low}")
 
 
+tcp_port = _bounded(_int, lambda v: 0 <= v <= 65535, "a TCP port (0-65535)")
+
+
 def regex(text: str) -> str:
     """A regular expression that compiles (kept as text: the caller compiles it)."""
     try:

@@ -234,6 +234,13 @@ CASES = {
     "campaign:seed_negative": (["campaign", "--offline", "--seed", "-1"], 2, ["--seed"]),
     "campaign:config_missing": (["campaign", "--offline", "--config", "{missing}", "--out",
                                  "{root}/camp"], 2, ["{missing}"]),
+    "campaign:live_not_a_port": (["campaign", "--live", "70000"], 2, ["--live", "70000"]),
+    # the live view: ports, regexes, queue sizes
+    "live:port_not_a_port": (["live", "--port", "-1"], 2, ["--port", "'-1'"]),
+    "live:bad_regex": (["live", "--exclude", "(["], 2, ["bad regular expression", "(["]),
+    "live:backlog_zero": (["live", "--backlog", "0"], 2, ["--backlog", ">= 1"]),
+    "hs-test:live_not_a_port": (["hs-test", "--vp", "0.4", "--tp", "2", "--live", "x"], 2,
+                                ["--live", "'x'"]),
 }
 
 
@@ -251,6 +258,16 @@ def test_bad_input_exits_naming_the_culprit(case, inputs, capsys):
     assert len(err.strip().splitlines()) == 1 and err.startswith("sstp"), err
     for text in texts:
         assert _fill(text, inputs) in err, err
+
+
+def test_live_port_in_use_is_refused_before_anything_starts(capsys):
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        port = held.getsockname()[1]
+        rc, _, err = run(["hs-test", "--vp", "0.44", "--tp", "2.2", "--live", str(port)],
+                         capsys)
+    assert rc == 2 and f"--live {port}" in err and "Traceback" not in err, err
 
 
 def test_recorder_exclude_regex_is_checked(inputs, capsys):
