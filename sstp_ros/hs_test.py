@@ -28,6 +28,13 @@ from sstp_ros.processes import NodeProcess, NodeSpec, running_nodes
 CALL_TIMEOUT = 15.0  # s, any single service call (discovery on a loaded 2-core machine)
 DRAIN_S = 0.3  # s: let the recorder take the last measurements off the wire
 MATCH_S = 1.0  # s: let the recorder's readers match the writers before a test starts
+#: s: how long an optional PS service (``reset_specimen``) may take to show up once the PS's
+#: lifecycle services answer (they are discovered together; this only bounds the wait)
+OPTIONAL_SERVICE_S = 2.0
+#: What became of the specimen before a test (results record it): the contract makes
+#: ``reset_specimen`` optional, so a standard managed node is tested as mounted.
+SPECIMEN_RESET = "reset"
+SPECIMEN_AS_MOUNTED = "as mounted (the PS offers no reset_specimen)"
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -95,6 +102,8 @@ def node_env() -> dict[str, str]:
 class LabClient:
     """The launcher's own rclpy node: PS lifecycle, NS start, bounded waits."""
 
+    log_prefix = "sstp"  # of the lines it logs (once) about what the PS does not offer
+
     def __init__(self, name: str = "hs_test_launcher") -> None:
         import rclpy
         from lifecycle_msgs.srv import ChangeState, GetState
@@ -114,6 +123,7 @@ class LabClient:
         self.get_state = self.node.create_client(GetState, c.PS_GET_STATE_SERVICE)
         self.reset = self.node.create_client(Trigger, c.PS_RESET_SPECIMEN_SERVICE)
         self.start = self.node.create_client(Trigger, f"/{NS_NODE_NAME}/start")
+        self._offered: dict[str, bool] = {}  # optional PS services, by name
 
     def close(self) -> None:
         import rclpy
@@ -143,8 +153,21 @@ class LabClient:
         request.transition.id = transition_id
         return self.call(self.change_state, request, timeout).success
 
-    def prepare_ps(self) -> None:
-        """Bring the PS to a fresh activation: (configure |deactivate), reset, activate."""
+    def ps_offers(self, client, what: str, timeout: float = OPTIONAL_SERVICE_S) -> bool:
+        """Whether the PS offers an optional service (asked once per client: a standard
+        managed node has only the lifecycle services); the first "no" is logged once."""
+        known = self._offered.get(client.srv_name)
+        if known is None:
+            known = self._offered[client.srv_name] = client.wait_for_service(timeout_sec=timeout)
+            if not known:
+                print(f"{self.log_prefix}: the PS offers no {client.srv_name}: {what}",
+                      file=sys.stderr, flush=True)
+        return known
+
+    def prepare_ps(self) -> str:
+        """Bring the PS to a fresh activation: (configure |deactivate), reset if the PS offers
+        it, activate. Returns what became of the specimen (``SPECIMEN_RESET`` or
+        ``SPECIMEN_AS_MOUNTED``), which results record."""
         from lifecycle_msgs.msg import Transition
         from std_srvs.srv import Trigger
 
@@ -153,11 +176,15 @@ class LabClient:
             raise HSTestError("PS configure failed (see the PS's /diagnostics and log)")
         if state == "active":
             self.transition(Transition.TRANSITION_DEACTIVATE)
-        reply = self.call(self.reset, Trigger.Request())
-        if not reply.success:
-            raise HSTestError(f"PS reset_specimen refused: {reply.message}")
+        specimen = SPECIMEN_AS_MOUNTED
+        if self.ps_offers(self.reset, "the specimen is tested as mounted (not reset)"):
+            reply = self.call(self.reset, Trigger.Request())
+            if not reply.success:
+                raise HSTestError(f"PS reset_specimen refused: {reply.message}")
+            specimen = SPECIMEN_RESET
         if not self.transition(Transition.TRANSITION_ACTIVATE):
             raise HSTestError("PS activate failed")
+        return specimen
 
     def deactivate_ps(self) -> None:
         """Best effort (the PS may be gone or already tripped to inactive)."""
@@ -266,10 +293,11 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
                                   {**env, **launcher_env("ps", opts.time_scale)}))
         if opts.record:
             specs.append(NodeSpec("recorder", [*python, "recorder", "-o", str(opts.record)], env))
+        specimen = ""
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
             client = LabClient()
             try:
-                client.prepare_ps()
+                specimen = client.prepare_ps()
                 if opts.record:
                     client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
                 client.start_ns()
@@ -282,6 +310,8 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
                 if opts.record:
                     client.drain(DRAIN_S)
                 client.close()
+    if specimen:
+        result["specimen"] = specimen
     if opts.record:  # closed by the recorder on SIGINT when running_nodes stopped it
         result["bag"] = str(opts.record)
         result.update(recorded_streams(opts.record, int(result.get("step") or 0)))

@@ -220,7 +220,7 @@ def redrive(bag_path: Path, opts: RedriveOptions) -> dict:
                 client = LabClient("redrive")
                 try:
                     driver = _Driver(client, writer)
-                    client.prepare_ps()
+                    specimen = client.prepare_ps()
                     driver.wait_matched()
                     t0 = time.monotonic()
                     driver.run(commands, opts.step_timeout)
@@ -232,7 +232,7 @@ def redrive(bag_path: Path, opts: RedriveOptions) -> dict:
             if writer is not None:
                 writer.close()
     result = {"commands": len(commands), "measurements": len(driver.received),
-              "experiment": source, **settings,
+              "experiment": source, "specimen": specimen, **settings,
               "steps_per_s": len(commands) / wall_s if wall_s > 0 else None}
     result.update(compare(original, driver.received))
     if opts.record is not None:

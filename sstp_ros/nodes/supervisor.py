@@ -42,6 +42,8 @@ PS_RECOVERY_S = 90.0  # s: how long a lost PS may take to come back (process sta
 class SupervisorClient(LabClient):
     """The lab client plus parameters of other nodes, recorder splits and campaign status."""
 
+    log_prefix = NODE_NAME  # the campaign launcher relays "supervisor:" lines
+
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         from rcl_interfaces.srv import SetParameters
@@ -52,6 +54,7 @@ class SupervisorClient(LabClient):
             for name in (NS_NODE_NAME, c.PS_NODE_NAME, RECORDER)
         }
         self.split_client = self.node.create_client(Trigger, f"/{RECORDER}/split")
+        self._ps_takes_seed: bool | None = None  # unknown until the first test
         self.diag = self.node.create_publisher(
             c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, c.DIAGNOSTICS_QOS
         )
@@ -75,10 +78,27 @@ class SupervisorClient(LabClient):
             raise HSTestError(f"recorder split failed: {reply.message}")
         return json.loads(reply.message)
 
-    def prepare_ps_for_test(self, seed: int) -> None:
-        """Reset (with this test's noise seed; a real actuator ignores it) and activate."""
-        self.set_parameters(c.PS_NODE_NAME, {"seed": int(seed)})
-        self.prepare_ps()
+    def prepare_ps_for_test(self, seed: int) -> str:
+        """This test's noise seed (if the PS has a ``seed`` parameter: the emulator; a real
+        actuator has none), reset (if offered) and activate; what became of the specimen."""
+        if self._ps_takes_seed is not False:
+            self._ps_takes_seed = self._set_ps_seed(seed)
+        return self.prepare_ps()
+
+    def _set_ps_seed(self, seed: int) -> bool:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        client = self._set[c.PS_NODE_NAME]
+        if not self.ps_offers(client, "no noise seed is set"):
+            return False
+        request = SetParameters.Request()
+        request.parameters = [Parameter("seed", value=int(seed)).to_parameter_msg()]
+        result = self.call(client, request).results[0]
+        if not result.successful and self._ps_takes_seed is None:
+            print(f"supervisor: the PS has no parameter seed ({result.reason}): no noise seed"
+                  " is set", flush=True)
+        return bool(result.successful)
 
     def recover_ps(self, out_dir: Path, timeout: float = PS_RECOVERY_S) -> None:
         """After a failed test: a PS that answers is deactivated; one that does not is
@@ -151,7 +171,7 @@ class DDSTestRunner:
             "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,
             "result_file": str(result_file),
         })
-        client.prepare_ps_for_test(seed)
+        specimen = client.prepare_ps_for_test(seed)
         client.split(bag_dir)
         try:
             client.start_ns()
@@ -173,7 +193,7 @@ class DDSTestRunner:
                               if kept else str(exc)) from None
         timing = {k: result.get(k) for k in ("steps", "late_steps", "steps_per_s",
                                              "latency_p50_ms", "latency_p99_ms", "wall_s")}
-        return {**responses, "bag": str(bag_rel),
+        return {**responses, "bag": str(bag_rel), "specimen": specimen,
                 "ns": {**{k: result[k] for k in RESPONSE_NAMES}, **timing}}
 
     @staticmethod
