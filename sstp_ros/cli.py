@@ -150,7 +150,9 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
         return 2
     out = {"ok": result["ok"], "reason": result.get("reason", "")}
     keys = HS_FIGURES
-    record_keys = ("bag", "bag_commands", "bag_measurements", "bag_complete", "bag_note")
+    record_keys = ("bag", "bag_commands", "bag_measurements", "bag_complete", "bag_note",
+                   "recorder_window", "recorder_waits", "recorder_wait_s", "recorder_note",
+                   "recorder_drain_note")
     if bench:
         out.update(dt=cfg.simulation.dt, time_scale=opts.time_scale)
         keys += record_keys

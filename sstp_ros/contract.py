@@ -8,6 +8,7 @@ is carried in stamps, how JointState maps onto numpy arrays, and the diagnostics
 from __future__ import annotations
 
 import array
+import struct
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -16,7 +17,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Header, String
 
 # Importing rclpy is harmless; what needs AMENT_PREFIX_PATH is rclpy.init and type lookup,
 # which every node does after importing this module.
@@ -29,9 +30,11 @@ COMMAND_TOPIC = "/hs/command"
 MEASUREMENT_TOPIC = "/hs/measurement"
 DIAGNOSTICS_TOPIC = "/diagnostics"
 EXPERIMENT_TOPIC = "/hs/experiment"
+RECORDED_TOPIC = "/hs/recorded"
 COMMAND_TYPE = JointState
 MEASUREMENT_TYPE = JointState
 EXPERIMENT_TYPE = String
+RECORDED_TYPE = Header
 
 PS_NODE_NAME = "ps"
 #: Name of the PS's DiagnosticStatus on /diagnostics (the NS watches it for trips).
@@ -84,6 +87,24 @@ EXPERIMENT_QOS = QoSProfile(
     depth=1,
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
+
+#: /hs/recorded (std_msgs/Header): a recorder started with ``--sync`` says how far the bag
+#: holds the current test: ``stamp`` = the newest step stamp up to which it has taken both
+#: /hs/command and /hs/measurement, ``frame_id`` = the test id (from /hs/experiment). In
+#: lock-step the NS never runs more than ``recorder_window`` steps ahead of it, and the
+#: launchers wait for the last step before closing a bag (docs/recording.md). Keep-last 1:
+#: only the newest progress matters.
+RECORDED_QOS = QoSProfile(
+    reliability=ReliabilityPolicy.RELIABLE,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    durability=DurabilityPolicy.VOLATILE,
+)
+#: Lock-step steps the NS may run ahead of a syncing recorder. Small enough that what is in
+#: flight to the recorder (2 samples a step) fits every queue on the way: its reader
+#: histories (1000), Fast DDS's shared-memory port (512 descriptors) and a UDP socket buffer;
+#: large enough that a recorder which keeps up never holds a step.
+RECORDER_WINDOW_STEPS = 128
 
 
 def experiment_text(experiment: Mapping, **test: object) -> str:
@@ -141,6 +162,14 @@ def stamp_step(stamp: Time, dt_ns: int) -> int:
     if rem:
         raise ValueError(f"stamp {stamp_to_ns(stamp)} ns is not a multiple of dt = {dt_ns} ns")
     return k
+
+
+def cdr_stamp_ns(data: bytes) -> int:
+    """The ``header.stamp`` of a serialised message that starts with a std_msgs/Header
+    (JointState, DiagnosticArray), read straight from its CDR bytes: the 4-byte
+    encapsulation header (byte 1: 1 = little endian), then int32 sec and uint32 nanosec."""
+    sec, nanosec = struct.unpack_from("<iI" if data[1] & 1 else ">iI", data, 4)
+    return sec * NS_PER_S + nanosec
 
 
 def stamp_to_seconds(stamp: Time) -> float:

@@ -26,7 +26,8 @@ from sstp_ros.config import ExperimentConfig
 from sstp_ros.processes import NodeProcess, NodeSpec, running_nodes
 
 CALL_TIMEOUT = 15.0  # s, any single service call (discovery on a loaded 2-core machine)
-DRAIN_S = 0.3  # s: let the recorder take the last measurements off the wire
+DRAIN_S = 0.3  # s: what a failed test gives the recorder to take the last samples
+BAG_WAIT_S = 10.0  # s: longest wait for a syncing recorder to report a test's last step
 MATCH_S = 1.0  # s: let the recorder's readers match the writers before a test starts
 #: s: how long an optional PS service (``reset_specimen``) may take to show up once the PS's
 #: lifecycle services answer (they are discovered together; this only bounds the wait)
@@ -124,6 +125,9 @@ class LabClient:
         self.reset = self.node.create_client(Trigger, c.PS_RESET_SPECIMEN_SERVICE)
         self.start = self.node.create_client(Trigger, f"/{NS_NODE_NAME}/start")
         self._offered: dict[str, bool] = {}  # optional PS services, by name
+        self._recorded: tuple[str, int, int] | None = None  # (test id, stamp, source time)
+        self.node.create_subscription(c.RECORDED_TYPE, c.RECORDED_TOPIC, self._on_recorded,
+                                      c.RECORDED_QOS)
 
     def close(self) -> None:
         import rclpy
@@ -211,7 +215,7 @@ class LabClient:
 
     def wait_recorded(self, topics: tuple[str, ...], timeout: float = 30.0) -> None:
         """Block until the recorder subscribes to every topic (their publishers must exist)."""
-        from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
+        from sstp_ros.nodes.recorder import DATA_NODE_NAME as RECORDER
 
         deadline = time.monotonic() + timeout
         for topic in topics:
@@ -224,6 +228,34 @@ class LabClient:
         # test's SCHED_FIFO nodes take both cores (measured: a recorder starved of them once
         # recorded no command at all after a 0.3 s wait)
         self.drain(MATCH_S)
+
+    def _on_recorded(self, msg, info) -> None:
+        self._recorded = (msg.frame_id, c.stamp_to_ns(msg.stamp), info["source_timestamp"])
+
+    def wait_bag(self, test_id: str, stamp_ns: int, since_ns: int,
+                 timeout: float = BAG_WAIT_S) -> bool:
+        """The drain handshake: spin until the (``--sync``) recorder reports that it holds
+        test `test_id` up to `stamp_ns`, in a report sent after `since_ns` (wall clock, ns),
+        so a bag is closed only once it holds the last step. False after `timeout` (the bag
+        check then gives the counts)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            got = self._recorded
+            if got is not None and got[0] == test_id and got[1] >= stamp_ns \
+                    and got[2] >= since_ns:
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return False
+
+    def finish_recording(self, result: dict, test_id: str, dt_ns: int, since_ns: int) -> None:
+        """After a test: wait for the recorder to hold its last closed step (no step closed:
+        a short drain)."""
+        steps = int(result.get("step") or 0)
+        if not steps:
+            self.drain(DRAIN_S)
+        elif not self.wait_bag(test_id, steps * dt_ns, since_ns):
+            result["recorder_drain_note"] = (f"the recorder did not report step {steps} "
+                                             f"within {BAG_WAIT_S:g} s")
 
     def start_ns(self) -> None:
         from std_srvs.srv import Trigger
@@ -279,10 +311,12 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
         experiment.write_text(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
         result_file = tmp / "result.json"
         python = [sys.executable, "-m", "sstp_ros.cli", "node"]
+        test_id = opts.test_id or f"hs-{os.getpid()}"
         ns_params = {
             "config": str(experiment), "vp": float(opts.vp or 0.0), "tp": float(opts.tp or 0.0),
-            "test_id": opts.test_id or f"hs-{os.getpid()}", "time_scale": float(opts.time_scale),
+            "test_id": test_id, "time_scale": float(opts.time_scale),
             "watchdog_timeout": float(opts.watchdog_timeout), "result_file": str(result_file),
+            "recorder_window": c.RECORDER_WINDOW_STEPS if opts.record else 0,
         }
         specs = [NodeSpec("ns", [*python, "ns", *ros_args(ns_params)],
                           {**env, **launcher_env("ns", opts.time_scale)},
@@ -292,14 +326,16 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             specs.append(NodeSpec("ps", [*python, "ps", *ros_args(ps_params)],
                                   {**env, **launcher_env("ps", opts.time_scale)}))
         if opts.record:
-            specs.append(NodeSpec("recorder", [*python, "recorder", "-o", str(opts.record)], env))
-        specimen = ""
+            specs.append(NodeSpec("recorder", [*python, "recorder", "--sync", "-o",
+                                               str(opts.record)], env))
+        specimen, result, since_ns = "", {}, 0
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
             client = LabClient()
             try:
                 specimen = client.prepare_ps()
                 if opts.record:
                     client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
+                since_ns = time.time_ns()
                 client.start_ns()
                 result = client.wait_result(result_file, procs, limit)
             except HSTestError as exc:
@@ -308,7 +344,8 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
                 if "ps" not in procs or procs["ps"].alive():  # a dead PS: no 2 s wait on it
                     client.deactivate_ps()
                 if opts.record:
-                    client.drain(DRAIN_S)
+                    client.finish_recording(result, test_id, c.dt_to_ns(cfg.simulation.dt),
+                                            since_ns)
                 client.close()
     if specimen:
         result["specimen"] = specimen

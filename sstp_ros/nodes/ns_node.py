@@ -24,10 +24,18 @@ target vs measured displacement. ``SSTP_RT_CPU`` / ``SSTP_RT_FIFO`` (see
 ``SSTP_RT_CPU_LATENCY_US`` is the CPU wake-up latency it holds while a test runs;
 ``SSTP_TRACE_MARKER`` an ftrace marker file where it writes each late step.
 
+Recorded lock-step (``recorder_window`` > 0, set by the launchers when a ``--sync``
+recorder runs): the next command waits while it would be more than ``recorder_window``
+steps ahead of what the recorder reports on /hs/recorded, so no queue between the loop and
+the bag can overflow, whatever the PS's history depth; lock-step is pseudo-dynamic, so the
+wait costs nothing physical. A recorder silent for ``recorder_timeout`` is no longer waited
+for (``recorder_note`` says so; the bag check then gives the counts). Real time never waits.
+
 Parameters: ``config`` (experiment YAML, "" = default), ``vp``, ``tp``, ``test_id``,
 ``time_scale``, ``watchdog_timeout`` [s], ``match_timeout`` [s] (wait for the PS endpoints and
 its first answer),
-``result_file`` (JSON written atomically at the end, "" = none), ``diagnostics_period`` [s].
+``result_file`` (JSON written atomically at the end, "" = none), ``diagnostics_period`` [s],
+``recorder_window`` [steps] (0 = do not wait for a recorder), ``recorder_timeout`` [s].
 Services: ``~/start``, ``~/abort`` (std_srvs/Trigger). Status on /diagnostics; each test it
 starts on /hs/experiment (``contract.experiment_text``).
 """
@@ -116,6 +124,11 @@ class _Run:
         self.rt_notes: list[str] = list(realtime.NOTES)
         self.rt = dict(realtime.APPLIED)
         self.marker = None  # kernel trace marker file: each late step is written there
+        self.window_ns = 0  # lock-step: how far ahead of the recorder's progress it may run
+        self.held_since = 0  # when the held command was ready [monotonic ns]
+        self.recorder_waits = 0
+        self.recorder_wait_ns = 0
+        self.recorder_note = ""
 
     def prepare(self) -> None:
         """Next command into the message buffer: target -> compensator -> command."""
@@ -160,6 +173,12 @@ class _Run:
             "steps_per_s": k / wall if wall > 0 else 0.0, "wall_s": wall,
             "compensation": self.comp.method,
         }
+        if self.window_ns:
+            out.update(recorder_window=self.window_ns // self.dt_ns,
+                       recorder_waits=self.recorder_waits,
+                       recorder_wait_s=self.recorder_wait_ns * 1e-9)
+            if self.recorder_note:
+                out["recorder_note"] = self.recorder_note
         if self.state == "running":  # progress only: percentiles hold the GIL ~1 ms mid-test
             return out
         lat50, lat99, lat_max = _ms_percentiles(self.latency_ns[:k])
@@ -197,7 +216,7 @@ class NSNode(Node):
         for name, default in (
             ("config", ""), ("vp", 0.0), ("tp", 0.0), ("test_id", ""), ("time_scale", 0.0),
             ("watchdog_timeout", 0.1), ("match_timeout", 10.0), ("result_file", ""),
-            ("diagnostics_period", 0.5),
+            ("diagnostics_period", 0.5), ("recorder_window", 0), ("recorder_timeout", 5.0),
         ):
             self.declare_parameter(name, default)
         # the HS data path lives on its own small node (no parameter services, one
@@ -209,6 +228,9 @@ class NSNode(Node):
                                                   c.HS_PUBLISHER_QOS)
         self._sub = self.hs_node.create_subscription(
             c.MEASUREMENT_TYPE, c.MEASUREMENT_TOPIC, self._on_measurement, c.HS_QOS
+        )
+        self._recorded_sub = self.hs_node.create_subscription(
+            c.RECORDED_TYPE, c.RECORDED_TOPIC, self._on_recorded, c.RECORDED_QOS
         )
         self._diag_pub = self.create_publisher(
             c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, c.DIAGNOSTICS_QOS
@@ -233,6 +255,10 @@ class NSNode(Node):
         self._watchdog_ns = 0
         self._first_timeout_ns = 0
         self._trace_marker = realtime.trace_marker()
+        self._recorded_ns = 0  # the recorder's progress in the running test (/hs/recorded)
+        self._held: _Run | None = None  # lock-step: the next command waits for the recorder
+        self._hold_lock = threading.Lock()  # data path and watchdog release it once
+        self._recorder_timeout_ns = 0
 
     # --- executor thread ----------------------------------------------------------------------
     def _on_measurement(self, msg: c.JointState) -> None:
@@ -272,7 +298,34 @@ class NSNode(Node):
                 return
             self._send(run)
             run.jitter_ns[run.step] = run.t_send - deadline
+        elif run.window_ns and (run.step + 1) * run.dt_ns - self._recorded_ns > run.window_ns:
+            run.held_since = time.monotonic_ns()
+            with self._hold_lock:
+                self._held = run
         else:
+            self._send(run)
+
+    def _on_recorded(self, msg) -> None:
+        """The recorder's progress; a command held for it leaves once it is in the window."""
+        run = self._run
+        if run is None or msg.frame_id != run.test_id:
+            return
+        ns = c.stamp_to_ns(msg.stamp)
+        if ns > (run.step + 1) * run.dt_ns:
+            return  # ahead of what this test sent: from an earlier run of this test id
+        self._recorded_ns = ns
+        held = self._held
+        if held is not None and (held.step + 1) * held.dt_ns - ns <= held.window_ns:
+            self._release()
+
+    def _release(self) -> None:
+        """Send the command held for the recorder (once, whichever thread gets here)."""
+        with self._hold_lock:
+            run, self._held = self._held, None
+            if run is None or self._stop_reason or run.state != "running":
+                return
+            run.recorder_waits += 1
+            run.recorder_wait_ns += time.monotonic_ns() - run.held_since
             self._send(run)
 
     def _send(self, run: _Run) -> None:
@@ -281,11 +334,20 @@ class NSNode(Node):
         self._pub.publish(run.buf.msg)
 
     def _check_watchdog(self) -> None:
-        """PS lost: the pending command stayed unanswered too long (step 1: match timeout)."""
+        """PS lost: the pending command stayed unanswered too long (step 1: match timeout);
+        a recorder silent too long is no longer waited for."""
         run = self._run
+        now = time.monotonic_ns()
+        held = self._held
+        if held is not None and now - held.held_since > self._recorder_timeout_ns:
+            held.recorder_note = (f"no progress from the recorder for "
+                                  f"{self._recorder_timeout_ns * 1e-9:g} s at step {held.step}: "
+                                  "not waiting for it any more (the bag will be incomplete)")
+            held.window_ns = 0
+            self._release()
+            return
         if run is None or run.state != "running" or self._pending_ns < 0 or not run.t_send:
             return
-        now = time.monotonic_ns()
         limit = self._watchdog_ns if run.step else self._first_timeout_ns
         if now - run.t_send > limit:
             run.t_end_ns = now
@@ -338,6 +400,11 @@ class NSNode(Node):
                                        * c.NS_PER_S)
         self._stop_reason = ""
         self._pending_ns = -1
+        self._recorded_ns = 0
+        self._held = None
+        if time_scale == 0:
+            run.window_ns = max(int(p("recorder_window").value), 0) * run.dt_ns
+        self._recorder_timeout_ns = round(float(p("recorder_timeout").value) * c.NS_PER_S)
         self._experiment_pub.publish(c.EXPERIMENT_TYPE(data=c.experiment_text(
             cfg.model_dump(mode="json"), test_id=run.test_id, vp=run.vp, tp=run.tp,
             time_scale=time_scale)))

@@ -8,10 +8,16 @@ recorder never fails to match a publisher, and never asks for history nobody kee
 
 Subscriptions are ``raw=True``: the CDR bytes DDS delivered are stored as they are (rclpy's
 ``serialize_message`` appends uninitialised padding that strict readers reject). The
-executor thread only queues (topic, bytes, receive time, source time); a writer thread owns
-the :class:`~sstp_ros.bag.BagWriter` (chunking, zstd, flushing), so compression never delays
-a callback. A deep KEEP_LAST reader queue (``--depth``, default 1000 = 1 s at 1 kHz) absorbs
-executor stalls without ever back-pressuring the publishers, as KEEP_ALL would.
+subscriptions live on a data node (``recorder_data``) served by :class:`runtime.DataPath`
+(one rcl wait set, take -> queue; no executor: rclpy's cost per message halved the
+lock-step rate); it only queues (topic, bytes, receive time, source time), and a writer
+thread owns the :class:`~sstp_ros.bag.BagWriter` (chunking, zstd, flushing), so compression
+never delays a take. A deep KEEP_LAST reader queue (``--depth``, default 1000 = 1 s at
+1 kHz) absorbs stalls without ever back-pressuring the publishers, as KEEP_ALL would.
+
+``--sync`` (what the launchers use) publishes on /hs/recorded how far the bag holds the
+current test (:class:`SyncProgress`), so that a lock-step NS never outruns the recorder and
+a launcher closes a bag only once it holds the last step (docs/recording.md).
 
 SIGINT/SIGTERM close the bag cleanly (summary, metadata.yaml); after SIGKILL the file is
 readable up to its last complete chunk (``sstp_ros.bag.reindex`` completes it).
@@ -40,10 +46,14 @@ from std_srvs.srv import Trigger
 from sstp_ros import bag
 from sstp_ros import contract as c
 from sstp_ros.msg_definitions import DefinitionNotFoundError
+from sstp_ros.nodes import runtime
 
 NODE_NAME = "recorder"
+DATA_NODE_NAME = f"{NODE_NAME}_data"  # holds the recording subscriptions
 DEFAULT_DEPTH = 1000
 DEFAULT_DISCOVERY_PERIOD = 0.2
+SYNC_EVERY = 64  # HS messages between two /hs/recorded reports (and a 20 ms timer)
+SYNC_PERIOD = 0.02  # s
 
 
 @dataclass(frozen=True)
@@ -194,6 +204,51 @@ class BagThread:
         return self._closed
 
 
+class SyncProgress:
+    """How far the bag holds the current test, published on /hs/recorded (``--sync``).
+
+    The test is the last one announced on /hs/experiment; the progress is the smaller of the
+    newest /hs/command and /hs/measurement stamps taken since then (stamps restart at every
+    test), read from the CDR bytes. Reported every ``SYNC_EVERY`` HS messages from the data
+    path, and by :meth:`publish_if_changed` (a timer) so the last steps are reported too.
+    """
+
+    def __init__(self, publisher) -> None:
+        self._pub = publisher
+        self._msg = c.RECORDED_TYPE()
+        self._last = {c.COMMAND_TOPIC: 0, c.MEASUREMENT_TOPIC: 0}
+        self._count = 0
+        self._published = -1
+
+    def experiment(self, data: bytes) -> None:
+        from rclpy.serialization import deserialize_message
+
+        try:
+            test, _ = c.parse_experiment_text(deserialize_message(data, c.EXPERIMENT_TYPE).data)
+        except ValueError:
+            return
+        self._msg.frame_id = str(test.get("test_id", ""))
+        self._last = dict.fromkeys(self._last, 0)
+        self._published = -1
+
+    def hs(self, topic: str, data: bytes) -> None:
+        self._last[topic] = c.cdr_stamp_ns(data)
+        self._count += 1
+        if self._count % SYNC_EVERY == 0:
+            self._publish()
+
+    def publish_if_changed(self) -> None:
+        if self._msg.frame_id and min(self._last.values()) != self._published:
+            self._publish()
+
+    def _publish(self) -> None:
+        ns = min(self._last.values())
+        self._published = ns
+        stamp = self._msg.stamp
+        stamp.sec, stamp.nanosec = divmod(ns, c.NS_PER_S)
+        self._pub.publish(self._msg)
+
+
 class Recorder(Node):
     """Discovers topics and feeds their raw messages to a :class:`BagThread`."""
 
@@ -204,6 +259,7 @@ class Recorder(Node):
         *,
         depth: int = DEFAULT_DEPTH,
         discovery_period: float = DEFAULT_DISCOVERY_PERIOD,
+        sync: bool = False,
     ) -> None:
         super().__init__(NODE_NAME)
         self._sink = sink
@@ -212,6 +268,14 @@ class Recorder(Node):
         self._depth = depth
         self._subs: dict[str, object] = {}
         self._skipped: set[str] = set()
+        #: the subscriptions' node, served by a DataPath thread (``spin``), not the executor
+        self.data_node = rclpy.create_node(DATA_NODE_NAME, context=self.context,
+                                           start_parameter_services=False)
+        self.sync: SyncProgress | None = None
+        if sync:
+            self.sync = SyncProgress(self.data_node.create_publisher(
+                c.RECORDED_TYPE, c.RECORDED_TOPIC, c.RECORDED_QOS))
+            self.create_timer(SYNC_PERIOD, self.sync.publish_if_changed)
         self.discover()
         self._timer = self.create_timer(discovery_period, self.discover)
         # per-test bags: set ``next_bag`` then call ``~/split`` ("" = record nothing)
@@ -260,7 +324,7 @@ class Recorder(Node):
                     "" if type_hash == "INVALID" else type_hash,
                 )
             )
-            self._subs[topic] = self.create_subscription(
+            self._subs[topic] = self.data_node.create_subscription(
                 msg_class,
                 topic,
                 self._callback(topic),
@@ -271,11 +335,23 @@ class Recorder(Node):
 
     def _callback(self, topic: str) -> Callable[[bytes, dict], None]:
         put = self._put
+        sync, track = self.sync, None
+        if sync is not None and topic in (c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC):
+            def track(data: bytes) -> None:
+                sync.hs(topic, data)
+        elif sync is not None and topic == c.EXPERIMENT_TOPIC:
+            track = sync.experiment
+        if track is None:
+            def on_message(data: bytes, info: dict) -> None:
+                put((topic, data, info["received_timestamp"], info["source_timestamp"]))
 
-        def on_message(data: bytes, info: dict) -> None:
+            return on_message
+
+        def on_tracked_message(data: bytes, info: dict) -> None:
             put((topic, data, info["received_timestamp"], info["source_timestamp"]))
+            track(data)
 
-        return on_message
+        return on_tracked_message
 
     def _skip(self, topic: str, reason: str) -> None:
         self._skipped.add(topic)
@@ -321,6 +397,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--discovery-period", type=float, default=DEFAULT_DISCOVERY_PERIOD, help="seconds"
     )
+    parser.add_argument(
+        "--sync", action="store_true",
+        help=f"publish on {c.RECORDED_TOPIC} how far the bag holds the current test "
+             "(lock-step NS and launchers wait for it)",
+    )
     return parser
 
 
@@ -344,12 +425,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     out = None if args.idle else (args.output or default_bag_dir())
     sink = BagThread(make_writer(out) if out else None, make_writer)
+    sys.setswitchinterval(runtime.SWITCH_INTERVAL_S)  # the writer thread never stalls a take
     rclpy.init(args=argv)
-    node = None
+    node = data_path = None
     executor = SingleThreadedExecutor()
     try:
-        node = Recorder(sink, select, depth=args.depth, discovery_period=args.discovery_period)
+        node = Recorder(sink, select, depth=args.depth, discovery_period=args.discovery_period,
+                        sync=args.sync)
         executor.add_node(node)
+        data_path = runtime.DataPath(node.data_node)
+        data_path.start()
         print(c.ready_line(NODE_NAME), flush=True)
         print(f"recording to {out or '(idle until ~/split)'}", flush=True)
         executor.spin()
@@ -357,7 +442,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         pass
     finally:
         executor.shutdown()
+        if data_path is not None:
+            data_path.shutdown()
         if node is not None:
+            node.data_node.destroy_node()
             node.destroy_node()
         rclpy.try_shutdown()
         info = sink.stop()
