@@ -30,6 +30,17 @@ from sstp_ros.physics.responses import RESPONSE_NAMES
 from sstp_ros.physics.simulate import simulate
 from sstp_ros.protocol import SSTP
 
+
+class IncompleteRecord(RuntimeError):
+    """An HS test completed but its record (bag) is incomplete; ``result`` holds what the
+    runner has (the NS's responses, ``bag_complete: False`` and the counts). Retried like
+    any failed test; after the last retry the result is kept, never dropped."""
+
+    def __init__(self, message: str, result: dict) -> None:
+        super().__init__(message)
+        self.result = result
+
+
 Response = Literal["peak_du", "peak_r", "energy"]
 # (test id, vp, tp, noise seed) -> the three HS responses, plus extra keys kept with the test
 HSRunner = Callable[[int, float, float, int], dict]
@@ -195,7 +206,8 @@ class Campaign:
 
         Every failed attempt is appended to ``failed`` and saved before the retry, so a
         campaign stopped during a retry still shows why; after ``hs.max_retries`` retries
-        the last failure propagates (the campaign stops, resumable).
+        the last failure propagates (the campaign stops, resumable), except a completed
+        test with an incomplete record (:class:`IncompleteRecord`): its result is kept.
         """
         max_retries = self.ccfg.hs.max_retries
         attempt = 1 + sum(1 for f in self.failed if f["id"] == test_id)  # across resumes
@@ -205,11 +217,15 @@ class Campaign:
                 return self.hs_runner(test_id, vp, tp, seed), attempt
             except self.retry_on as exc:
                 reason = str(exc)
+                counts = ({k: v for k, v in exc.result.items() if k.startswith("bag_")}
+                          if isinstance(exc, IncompleteRecord) else {})
                 self.failed.append({"id": test_id, "attempt": attempt, "vp": vp, "tp": tp,
-                                    "seed": seed, "reason": reason})
+                                    "seed": seed, "reason": reason, **counts})
                 self.wall_s = time.perf_counter() - start
                 self.save()
                 if attempt - first >= max_retries:
+                    if isinstance(exc, IncompleteRecord):
+                        return exc.result, attempt
                     raise
                 if self.on_failure is not None:
                     self.on_failure(test_id, attempt, reason)
@@ -236,9 +252,14 @@ class Campaign:
                          "test_id": best["id"]}
         return out
 
+    def incomplete_records(self) -> list[int]:
+        """Ids of the tests kept with an incomplete bag (after their retries)."""
+        return [t["id"] for t in self.tests if t.get("bag_complete") is False]
+
     def summary(self) -> dict:
         return {
             "n_tests": len(self.tests),
+            "incomplete_bags": self.incomplete_records(),
             "maxima": self.maxima(),
             "stop_reason": self.sstp.stop_reason,
             "wall_s": self.wall_s,

@@ -57,7 +57,7 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     specs = [
         NodeSpec("ns", [*node, "ns", *ros_args({"config": str(experiment)})],
                  {**env, **launcher_env("ns", time_scale)}, ready_name="ns_integrator"),
-        NodeSpec("recorder", [*node, "recorder", "--idle"], env),
+        NodeSpec("recorder", [*node, "recorder", "--idle", "--sync"], env),
     ]
     if ps == "emulator":
         ps_params = {"config": str(experiment), "ideal": ccfg.hs.ideal, "seed": 0}

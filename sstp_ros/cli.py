@@ -9,6 +9,11 @@ from pathlib import Path
 
 from sstp_ros.config import ConfigError, load_experiment
 
+#: Exit code of a test or campaign that completed (results printed and stored) but whose bag
+#: misses samples (``bag_complete: false`` with the counts). 0 = success, 1 = the run
+#: failed, 2 = bad input.
+EXIT_INCOMPLETE_BAG = 3
+
 
 def _print(result: dict, as_json: bool) -> None:
     if as_json:
@@ -111,6 +116,10 @@ def cmd_campaign(args) -> int:
     if not summary.get("ok"):
         print(f"sstp: campaign failed: {summary.get('reason')}", file=sys.stderr)
         return 1
+    if summary.get("incomplete_bags"):
+        print(f"sstp: campaign completed, but the bags of tests {summary['incomplete_bags']} "
+              "are incomplete (campaign.json: bag_complete, counts, failed)", file=sys.stderr)
+        return EXIT_INCOMPLETE_BAG
     return 0
 
 
@@ -136,8 +145,9 @@ HS_FIGURES = ("steps", "late_steps", "late_fraction", "steps_per_s", "latency_p5
 
 
 def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
-    """Run one test over DDS and print it; exit 1 with the reason when it did not complete
-    or its bag (``--record``) lost samples.
+    """Run one test over DDS and print it; exit 1 with the reason when it did not complete,
+    ``EXIT_INCOMPLETE_BAG`` when it did but its bag (``--record``) lost samples (the
+    responses are printed all the same).
 
     ``bench`` prints only the loop figures; otherwise the responses as ``simulate`` does.
     """
@@ -168,9 +178,11 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
     _print(out, as_json)
     if not out["ok"]:
         print(f"sstp: HS test failed: {out['reason']}", file=sys.stderr)
-    if out.get("bag_note"):  # the record asked for is not whole: not a success either
-        print(f"sstp: incomplete bag: {out['bag_note']}", file=sys.stderr)
-    return 0 if out["ok"] and not out.get("bag_note") else 1
+        return 1
+    if out.get("bag_note"):  # completed, results printed; the record asked for is not whole
+        print(f"sstp: test completed, but incomplete bag: {out['bag_note']}", file=sys.stderr)
+        return EXIT_INCOMPLETE_BAG
+    return 0
 
 
 def cmd_hs_test(args) -> int:

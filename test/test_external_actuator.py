@@ -178,3 +178,91 @@ def test_template_refuses_unsafe_commands_and_holds(ros_env_vars, tmp_path, bad)
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+STANDARD_PS = Path(__file__).with_name("standard_ps.py")
+
+
+def bag_steps(bag_dir: Path, topic: str) -> list[int]:
+    """The step index of every message on `topic`, in bag order (1 ms steps)."""
+    from sstp_ros import bag
+    from sstp_ros import contract as c
+
+    return [c.cdr_stamp_ns(m.data) // 10**6 for m in bag.read_messages(bag_dir, [topic])]
+
+
+def assert_bag_holds_every_step(bag_dir: Path, steps: int) -> None:
+    from sstp_ros import contract as c
+
+    for topic in (c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC):
+        assert bag_steps(bag_dir, topic) == list(range(1, steps + 1)), topic
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize(("time_scale", "reset"), [(0.0, False), (1.0, False), (0.0, True)])
+def test_standard_managed_ps_recorded_hs_test(ros_env_vars, tmp_path, time_scale, reset):
+    """A standard managed node (lifecycle only, depth-1 default-QoS publisher, plain
+    executor): a recorded lock-step or real-time hs-test succeeds, the bag holds every step,
+    and the specimen is reset only when the PS offers reset_specimen."""
+    from sstp_ros.config import load_experiment
+    from sstp_ros.hs_test import SPECIMEN_AS_MOUNTED, SPECIMEN_RESET
+    from sstp_ros.physics.simulate import simulate
+    from sstp_ros.processes import NodeSpec, start_node, stop_node
+
+    config = linear_experiment(tmp_path)
+    argv = [sys.executable, str(STANDARD_PS), *(["--with-reset"] if reset else [])]
+    ps = start_node(NodeSpec("ps", argv, ros_env_vars), tmp_path)
+    record = tmp_path / "bag"
+    try:
+        run = subprocess.run(
+            [sys.executable, "-m", "sstp_ros.cli", "hs-test", "--ps", "external", "--json",
+             "--config", str(config), "--vp", str(VP), "--tp", str(TP), "--record", str(record),
+             "--time-scale", str(time_scale), "--watchdog-timeout", "2.0"],
+            env=ros_env_vars, capture_output=True, text=True, timeout=80)
+        assert ps.alive(), ps.log()
+    finally:
+        stop_node(ps)
+    assert run.returncode == 0, run.stderr + ps.log()
+    out = json.loads(run.stdout.splitlines()[-1])
+    assert out["bag_complete"] and out["steps"] == 3000
+    assert_bag_holds_every_step(record, 3000)
+    assert out["specimen"] == (SPECIMEN_RESET if reset else SPECIMEN_AS_MOUNTED)
+    assert ("offers no /ps/reset_specimen" in run.stderr) is not reset
+    offline = simulate(load_experiment(config), VP, TP, "hs").responses
+    assert out["peak_r"] == pytest.approx(offline["peak_r"][0], rel=RTOL)
+    print(f"standard PS, time scale {time_scale}: {out['steps_per_s']:.0f} steps/s, "
+          f"late {out['late_steps']}, recorder waits {out.get('recorder_waits')}")
+
+
+@pytest.mark.ros(limit=120)
+def test_campaign_with_a_standard_managed_ps(ros_env_vars, tmp_path):
+    """`sstp campaign --ps external` against the standard node: the campaign completes, each
+    test notes the specimen as mounted, and every bag holds every step."""
+    from sstp_ros.hs_test import SPECIMEN_AS_MOUNTED
+    from sstp_ros.processes import NodeSpec, start_node, stop_node
+
+    exp = yaml.safe_load(linear_experiment(tmp_path).read_text())
+    exp["simulation"]["duration"] = 1.0
+    (tmp_path / "exp.yaml").write_text(yaml.safe_dump(exp))
+    campaign = {"experiment": "exp.yaml", "hs": {"ideal": True},
+                "protocol": {"n_init": 2, "max_tests": 3, "min_tests": 3, "n_candidates": 16},
+                "report": {"mc_grid": 5, "figures": False}}
+    (tmp_path / "campaign.yaml").write_text(yaml.safe_dump(campaign))
+    out = tmp_path / "run"
+    ps = start_node(NodeSpec("ps", [sys.executable, str(STANDARD_PS)], ros_env_vars), tmp_path)
+    try:
+        run = subprocess.run(
+            [sys.executable, "-m", "sstp_ros.cli", "campaign", "--ps", "external", "--json",
+             "--config", str(tmp_path / "campaign.yaml"), "--out", str(out),
+             "--mc-cache", str(tmp_path / "cache")],
+            env=ros_env_vars, capture_output=True, text=True, timeout=110)
+        assert ps.alive(), ps.log()
+    finally:
+        stop_node(ps)
+    assert run.returncode == 0, run.stderr
+    assert "offers no /ps/reset_specimen" in run.stderr
+    state = json.loads((out / "campaign.json").read_text())
+    assert len(state["tests"]) == 3 and not state["failed"]
+    for t in state["tests"]:
+        assert t["specimen"] == SPECIMEN_AS_MOUNTED and t["bag_complete"]
+        assert_bag_holds_every_step(out / t["bag"], 1000)

@@ -27,8 +27,8 @@ import numpy as np
 
 from sstp_ros import bag
 from sstp_ros import contract as c
-from sstp_ros.campaign import Campaign, load_campaign
-from sstp_ros.hs_test import DRAIN_S, HSTestError, LabClient
+from sstp_ros.campaign import Campaign, IncompleteRecord, load_campaign
+from sstp_ros.hs_test import HSTestError, LabClient, recorded_streams
 from sstp_ros.nodes.ns_node import NS_NODE_NAME
 from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
 from sstp_ros.physics.responses import RESPONSE_NAMES, responses_from_history
@@ -150,9 +150,10 @@ class DDSTestRunner:
     """The campaign's HS runner: one test over DDS through long-lived NS, PS and recorder."""
 
     def __init__(self, client: SupervisorClient, experiment: Path, out_dir: Path,
-                 time_scale: float, watchdog_timeout: float, n_steps: int):
+                 time_scale: float, watchdog_timeout: float, n_steps: int, dt_ns: int):
         self.client, self.experiment, self.out_dir = client, experiment, out_dir
         self.time_scale, self.watchdog_timeout = time_scale, watchdog_timeout
+        self.dt_ns = dt_ns
         self.limit = 60.0 + 0.01 * n_steps * (1 + time_scale)
         self._tmp = Path(tempfile.mkdtemp(prefix="sstp-supervisor-"))
 
@@ -166,34 +167,44 @@ class DDSTestRunner:
             bag_dir.rmdir()
         result_file = self._tmp / f"result_{test_id:03d}.json"
         result_file.unlink(missing_ok=True)  # a retry must not read the failed attempt's result
+        name = f"test_{test_id:03d}"
         client.set_parameters(NS_NODE_NAME, {
-            "config": str(self.experiment), "vp": vp, "tp": tp, "test_id": f"test_{test_id:03d}",
+            "config": str(self.experiment), "vp": vp, "tp": tp, "test_id": name,
             "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,
-            "result_file": str(result_file),
+            "result_file": str(result_file), "recorder_window": c.RECORDER_WINDOW_STEPS,
         })
         specimen = client.prepare_ps_for_test(seed)
         client.split(bag_dir)
+        result: dict = {}
         try:
+            since_ns = time.time_ns()
             client.start_ns()
             result = self._wait(result_file)
         finally:
             client.deactivate_ps()
-            client.drain(DRAIN_S)
+            client.finish_recording(result, name, self.dt_ns, since_ns)
             client.split(None)
+        timing = {k: result.get(k) for k in ("steps", "late_steps", "steps_per_s",
+                                             "latency_p50_ms", "latency_p99_ms", "wall_s",
+                                             "recorder_waits", "recorder_wait_s")}
         try:
             if not result.get("ok"):
                 raise HSTestError(f"test {test_id}: {result.get('reason')}")
-            responses, count = recorded_responses(bag_dir)
-            if count != result["steps"]:
-                raise HSTestError(f"test {test_id}: bag holds {count} measurements for "
-                                  f"{result['steps']} steps")
-        except HSTestError as exc:  # keep the failed attempt's bag as evidence
+            counts = recorded_streams(bag_dir, result["steps"])
+            if not counts["bag_complete"]:
+                raise IncompleteRecord(f"test {test_id}: incomplete bag: {counts['bag_note']}", {
+                    **{k: result[k] for k in RESPONSE_NAMES}, **counts,
+                    "responses_from": "ns (the bag is incomplete)", "specimen": specimen,
+                    "ns": timing})
+            responses, _ = recorded_responses(bag_dir)
+        except (HSTestError, IncompleteRecord) as exc:  # keep the failed attempt's bag
             kept = self._keep_failed_bag(bag_dir)
-            raise HSTestError(f"{exc} (partial bag {kept.relative_to(self.out_dir)})"
-                              if kept else str(exc)) from None
-        timing = {k: result.get(k) for k in ("steps", "late_steps", "steps_per_s",
-                                             "latency_p50_ms", "latency_p99_ms", "wall_s")}
-        return {**responses, "bag": str(bag_rel), "specimen": specimen,
+            where = f" (partial bag {kept.relative_to(self.out_dir)})" if kept else ""
+            if isinstance(exc, IncompleteRecord):
+                exc.result["bag"] = str(kept.relative_to(self.out_dir)) if kept else None
+                raise IncompleteRecord(f"{exc}{where}", exc.result) from None
+            raise HSTestError(f"{exc}{where}") from None
+        return {**responses, "bag": str(bag_rel), "bag_complete": True, "specimen": specimen,
                 "ns": {**{k: result[k] for k in RESPONSE_NAMES}, **timing}}
 
     @staticmethod
@@ -244,7 +255,8 @@ def main(argv: list[str] | None = None) -> int:
         client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
         n_steps = round(ecfg.simulation.duration / ecfg.simulation.dt)
         runner = DDSTestRunner(client, Path(args.experiment).resolve(), args.out,
-                               args.time_scale, args.watchdog_timeout, n_steps)
+                               args.time_scale, args.watchdog_timeout, n_steps,
+                               c.dt_to_ns(ecfg.simulation.dt))
 
         def retry(test_id: int, attempt: int, reason: str) -> None:
             print(f"supervisor: test {test_id} attempt {attempt} failed: {reason}; retrying",
@@ -254,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
             client.recover_ps(args.out)
 
         campaign = Campaign(ccfg, ecfg, args.out, runner, resume=args.resume,
-                            retry_on=(HSTestError,), on_failure=retry)
+                            retry_on=(HSTestError, IncompleteRecord), on_failure=retry)
 
         def progress(line: str) -> None:
             print(line, flush=True)
