@@ -52,6 +52,10 @@ NODE_NAME = "recorder"
 DATA_NODE_NAME = f"{NODE_NAME}_data"  # holds the recording subscriptions
 DEFAULT_DEPTH = 1000
 DEFAULT_DISCOVERY_PERIOD = 0.2
+#: s: the data path sleeps this long after each take, so one wake-up takes a batch (at
+#: 4000 steps/s about 16 messages); far below what the reader queues and the NS's
+#: recorder_window hold (128 steps)
+DEFAULT_TAKE_PERIOD = 0.002
 SYNC_EVERY = 64  # HS messages between two /hs/recorded reports (and a 20 ms timer)
 SYNC_PERIOD = 0.02  # s
 
@@ -398,6 +402,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--discovery-period", type=float, default=DEFAULT_DISCOVERY_PERIOD, help="seconds"
     )
     parser.add_argument(
+        "--take-period", type=float, default=DEFAULT_TAKE_PERIOD,
+        help="seconds between two takes of every queued message (0: one wake-up a message)",
+    )
+    parser.add_argument(
         "--sync", action="store_true",
         help=f"publish on {c.RECORDED_TOPIC} how far the bag holds the current test "
              "(lock-step NS and launchers wait for it)",
@@ -433,7 +441,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         node = Recorder(sink, select, depth=args.depth, discovery_period=args.discovery_period,
                         sync=args.sync)
         executor.add_node(node)
-        data_path = runtime.DataPath(node.data_node)
+        data_path = runtime.DataPath(node.data_node, batch_s=args.take_period)
         data_path.start()
         print(c.ready_line(NODE_NAME), flush=True)
         print(f"recording to {out or '(idle until ~/split)'}", flush=True)

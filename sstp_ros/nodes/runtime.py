@@ -71,8 +71,11 @@ class DataPath:
 
     WAIT_NS = 50_000_000  # wake up this often to see new subscriptions and shutdown
 
-    def __init__(self, node) -> None:
+    def __init__(self, node, batch_s: float = 0.0) -> None:
         self.node = node
+        #: after taking, sleep this long before waiting again, so that a wake-up takes many
+        #: messages (a recorder's throughput); 0 for a loop, whose next message is its step
+        self.batch_s = batch_s
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"{node.get_name()}-data",
                                         daemon=True)
@@ -119,6 +122,8 @@ class DataPath:
                             sub.callback(taken[0])
                         else:
                             sub.callback(*taken)
+                if self.batch_s:
+                    time.sleep(self.batch_s)
 
 
 def spin_until_shutdown(node, ready_name: str, on_exit: Callable[[], None]) -> int:
