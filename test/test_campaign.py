@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 import yaml
 
-from sstp_ros.campaign import Campaign, load_campaign, noise_seed, offline_hs_runner
+from sstp_ros.campaign import (
+    Campaign,
+    IncompleteRecord,
+    load_campaign,
+    noise_seed,
+    offline_hs_runner,
+)
 from sstp_ros.config import ConfigError
 
 
@@ -77,3 +83,33 @@ def test_bad_campaign_config_names_key(tmp_path):
     path.write_text("protocol: {objectives: [peak_v]}\n")
     with pytest.raises(ConfigError, match=r"bad\.yaml: key 'protocol\.objectives\.0'"):
         load_campaign(path)
+
+
+def test_incomplete_bag_is_retried_then_kept_never_dropped(small_campaign, tmp_path):
+    """Test 1's bag is incomplete at every attempt, test 2's only at the first: both are
+    retried (every attempt in `failed` with its counts); test 1 is kept after its last retry
+    with the runner's responses and bag_complete False, and the campaign goes on."""
+    ccfg, ecfg = load_campaign(small_campaign)
+    real = offline_hs_runner(ecfg, ccfg.hs.ideal)
+    attempts: dict[int, int] = {}
+
+    def runner(test_id, vp, tp, seed):
+        attempts[test_id] = attempts.get(test_id, 0) + 1
+        result = real(test_id, vp, tp, seed)
+        if test_id == 1 or (test_id == 2 and attempts[2] == 1):
+            counts = {"bag_complete": False, "bag_commands": 2995, "bag_measurements": 2994}
+            raise IncompleteRecord(f"test {test_id}: incomplete bag", {**result, **counts})
+        return {**result, "bag_complete": True}
+
+    campaign = Campaign(ccfg, ecfg, tmp_path / "c", runner, retry_on=(IncompleteRecord,))
+    summary = campaign.run()
+    assert attempts[1] == 1 + ccfg.hs.max_retries and attempts[2] == 2
+    assert summary["incomplete_bags"] == [1] and summary["n_tests"] == 9
+    saved = json.loads((tmp_path / "c" / "campaign.json").read_text())
+    kept = saved["tests"][1]
+    assert kept["hs"] == real(1, kept["vp"], kept["tp"], kept["seed"])  # not lost
+    assert not kept["bag_complete"] and kept["bag_measurements"] == 2994
+    assert kept["attempts"] == 1 + ccfg.hs.max_retries
+    assert saved["tests"][2]["bag_complete"] and saved["tests"][2]["attempts"] == 2
+    assert [(f["id"], f["attempt"], f["bag_commands"]) for f in saved["failed"]] == (
+        [(1, k, 2995) for k in range(1, 2 + ccfg.hs.max_retries)] + [(2, 1, 2995)])
