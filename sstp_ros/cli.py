@@ -144,7 +144,7 @@ HS_FIGURES = ("steps", "late_steps", "late_fraction", "steps_per_s", "latency_p5
               "jitter_max_ms", "wall_s")
 
 
-def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
+def _hs_test(cfg, opts, as_json: bool, bench: bool = False, extra: dict | None = None) -> int:
     """Run one test over DDS and print it; exit 1 with the reason when it did not complete,
     ``EXIT_INCOMPLETE_BAG`` when it did but its bag (``--record``) lost samples (the
     responses are printed all the same).
@@ -175,6 +175,7 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
     keys += ("rt_cpu", "rt_fifo_priority", "rt_main_thread_priority", "rt_cpu_latency_us",
              "rt_notes")
     out.update({k: result[k] for k in keys if k in result})
+    out.update(extra or {})
     _print(out, as_json)
     if not out["ok"]:
         print(f"sstp: HS test failed: {out['reason']}", file=sys.stderr)
@@ -245,7 +246,18 @@ def cmd_bench(args) -> int:
         vp, tp = (sum(b) / 2 for b in (cfg.bounds.vp, cfg.bounds.tp))
         opts = HSTestOptions(vp=vp, tp=tp, time_scale=args.time_scale, test_id="bench-loop",
                              record=Path(args.record) if args.record else None)
-        return _hs_test(cfg, opts, args.json, bench=True)
+        extra = None
+        if args.record:  # the same test without the recorder first: both rates, same run
+            from dataclasses import replace
+
+            from sstp_ros.hs_test import run_hs_test
+
+            try:
+                plain = run_hs_test(cfg, replace(opts, record=None))
+            except ValueError:  # bad input: the recorded run below says which (exit 2)
+                plain = {}
+            extra = {"steps_per_s_unrecorded": plain.get("steps_per_s")}
+        return _hs_test(cfg, opts, args.json, bench=True, extra=extra)
     raise SystemExit(f"unknown benchmark {args.what!r}")
 
 
@@ -299,7 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--time-scale", type=float, default=1.0,
                     help="loop: 1 real time, >1 slowed, 0 lock-step")
     sp.add_argument("--record", default=None,
-                    help="loop: record the test to this bag directory (recorder running)")
+                    help="loop: record the test to this bag directory (recorder running); "
+                         "the same test also runs without it first (steps_per_s_unrecorded)")
     sp.set_defaults(func=cmd_bench)
 
     sp = sub.add_parser("node", help="run a node process: ns, ps, recorder or supervisor")
