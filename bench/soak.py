@@ -11,7 +11,8 @@ Three groups, each test a real ``sstp hs-test --record`` process (what a user ru
 
 Per group it prints the samples lost (steps whose command or measurement the bag lacks,
 from the stamps; target 0), the results withheld (a completed test whose responses were
-not printed; target 0), failed runs, exit codes, and the steps/s (median, min-max). The
+not printed; target 0), failed runs (e.g. the 0.1 s watchdog on a loaded machine), exit
+codes, the worst step latency, and the steps/s (median, min-max). The
 machine's load is printed with each group: real-time figures on a shared machine are
 disturbed by it.
 
@@ -81,12 +82,13 @@ def run_group(name: str, n: int, env: dict, config: Path, out: Path, steps: int,
               extra: tuple[str, ...] = (), paired: bool = False) -> dict:
     """n recorded tests (each followed by an unrecorded one when `paired`)."""
     load0 = Path("/proc/loadavg").read_text().split()[0]
-    rates, bare, codes = [], [], {}
-    lost = withheld = failed = incomplete = waits = 0
+    rates, bare, late, codes, latency_max = [], [], [], {}, 0.0
+    lost = withheld = failed = failed_bare = incomplete = waits = 0
     for k in range(n):
         record = out / f"{name}_{k:03d}"
         code, res = hs_test(env, config, record, *extra)
         codes[code] = codes.get(code, 0) + 1
+        latency_max = max(latency_max, res.get("latency_max_ms") or 0.0)
         completed = res.get("steps") == steps and res.get("step") == steps
         if not res.get("ok"):
             failed += 1
@@ -99,14 +101,20 @@ def run_group(name: str, n: int, env: dict, config: Path, out: Path, steps: int,
         incomplete += not res.get("bag_complete")
         waits += res.get("recorder_waits") or 0
         rates.append(res["steps_per_s"])
+        late.append(res.get("late_fraction") or 0.0)
         if n_lost or not res.get("bag_complete"):
             print(f"  {name} {k}: lost {n_lost} ({res.get('bag_note')})", flush=True)
         if paired:
             _, plain = hs_test(env, config, None, *extra)
             if plain.get("ok"):
                 bare.append(plain["steps_per_s"])
+            else:
+                failed_bare += 1
+                print(f"  {name} {k} unrecorded: failed: {plain.get('reason')}", flush=True)
     row = {"group": name, "tests": n, "samples_lost": lost, "results_withheld": withheld,
-           "failed": failed, "incomplete_bags": incomplete, "exit_codes": codes,
+           "failed": failed, **({"failed_unrecorded": failed_bare} if paired else {}),
+           "incomplete_bags": incomplete, "exit_codes": codes,
+           "latency_max_ms": latency_max, "late_fraction_max": max(late, default=0.0),
            "recorder_waits": waits, "load_start": load0,
            "load_end": Path("/proc/loadavg").read_text().split()[0]}
     for key, values in (("steps_per_s_recorded", rates), ("steps_per_s_unrecorded", bare)):
