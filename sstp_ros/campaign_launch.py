@@ -3,9 +3,8 @@
 Validates the campaign first (nothing starts on bad input), then starts the NS, the PS
 emulator (unless an external PS is used), the recorder (per-test bags) and the supervisor as
 separate processes on their own ROS_DOMAIN_ID, relays the supervisor's progress lines, and
-stops every process it started, by PID, whatever happens. A real-time campaign
-(``time_scale > 0``) gives NS and PS the real-time settings of ``sstp hs-test``
-(``realtime.launcher_env``).
+stops every process it started, by PID, whatever happens. NS and PS get the real-time
+settings of ``sstp hs-test`` (``realtime.launcher_env``; lock-step is pinned too).
 
 It also keeps the PS emulator alive for the supervisor's retries: a PS process that exits
 (crash, SIGKILL) or that the supervisor asks to restart (``<out>/restart_ps``) is started

@@ -38,12 +38,13 @@ def test_real_time_ns_gets_fifo_and_a_zero_latency_request(clean_state):
         assert ns["SSTP_RT_CPU"] != ps["SSTP_RT_CPU"]
 
 
-def test_lock_step_ns_asks_only_for_the_latency_and_rt_0_for_nothing(clean_state,
-                                                                     monkeypatch):
+def test_lock_step_is_pinned_rt_1_only_asks_for_the_latency_rt_0_for_nothing(clean_state,
+                                                                             monkeypatch):
+    assert realtime.launcher_env("ps", 0.0)["SSTP_RT_FIFO"] == "10"
+    assert realtime.launcher_env("ns", 0.0) == realtime.launcher_env("ns", 1.0)
+    monkeypatch.setenv("SSTP_RT", "1")
     assert realtime.launcher_env("ns", 0.0) == {"SSTP_RT_CPU_LATENCY_US": "0"}
     assert realtime.launcher_env("ps", 0.0) == {}
-    monkeypatch.setenv("SSTP_RT", "all")
-    assert realtime.launcher_env("ps", 0.0)["SSTP_RT_FIFO"] == "10"
     monkeypatch.setenv("SSTP_RT", "0")
     assert realtime.launcher_env("ns", 1.0) == realtime.launcher_env("ns", 0.0) == {}
 

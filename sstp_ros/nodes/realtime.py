@@ -123,16 +123,18 @@ def release_cpu_latency() -> None:
 
 
 def launcher_env(role: str, time_scale: float) -> dict[str, str]:
-    """Env for a node of an HS test. Real time: NS and PS pinned to different CPUs at FIFO 10;
-    always: the NS asks for a 0 us CPU wake-up latency while a test runs (lock-step steps
-    twice as fast with it: each step is two cross-CPU wake-ups).
+    """Env for a node of an HS test: NS and PS pinned to different CPUs at FIFO 10, in real
+    time and in lock-step (lock-step ran 1.5-3.6x faster so, recorded or not); the NS asks
+    for a 0 us CPU wake-up latency while a test runs (lock-step steps twice as fast with it:
+    each step is two cross-CPU wake-ups). A recorder at normal priority no longer loses
+    lock-step samples to the pinned loop: the NS waits for it (``recorder_window``).
 
-    ``SSTP_RT=0`` disables all of it, ``SSTP_RT=all`` pins and raises lock-step runs too
-    (faster still, but a recorder at normal priority then falls behind and loses samples);
-    ``SSTP_RT_FIFO`` and ``SSTP_RT_CPU_LATENCY_US``, when set, override the defaults
+    ``SSTP_RT=0`` disables all of it, ``SSTP_RT=1`` pins real-time runs only (lock-step
+    unpinned: kinder to other work on a shared machine); ``SSTP_RT_FIFO`` and
+    ``SSTP_RT_CPU_LATENCY_US``, when set, override the defaults
     (``SSTP_RT_CPU_LATENCY_US=`` for no latency request).
     """
-    mode = os.environ.get("SSTP_RT", "1")  # 0: never, 1: real time only, all: lock-step too
+    mode = os.environ.get("SSTP_RT", "all")  # 0: never, 1: real time only, all: lock-step too
     if mode == "0":
         return {}
     env = {}
