@@ -2,8 +2,9 @@
 
 What a launch file would do: validate everything first (nothing starts on bad input), start
 the NS node and the PS emulator as separate processes (``sstp_ros.processes``) on their own
-ROS_DOMAIN_ID, drive the PS lifecycle (configure, reset, activate), start the NS, wait for its
-result file, deactivate the PS, and always stop what it started. The NS's result (responses,
+ROS_DOMAIN_ID, drive the PS lifecycle (configure, reset if the PS offers it, activate), start
+the NS, wait for its result file (and, recording, for the recorder to hold the last step),
+deactivate the PS, and always stop what it started. The NS's result (responses,
 steps, timing figures, abort reason) comes back through its ``result_file``.
 """
 

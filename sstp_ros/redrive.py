@@ -7,11 +7,11 @@ its new measurements are compared with the recorded ones, step by step (max and 
 differences) and through the three responses. Against the ideal emulator a recorded ideal
 emulator test is reproduced exactly.
 
-The PS is driven through the same lifecycle as ``sstp hs-test`` (configure, reset_specimen,
-activate; deactivate at the end) with :class:`sstp_ros.hs_test.LabClient`. The emulator is
-built from the experiment the bag itself carries (/hs/experiment, published by the NS at the
-start of the test) unless ``--config`` names another, with the noise seed and ideal flag the
-recorded PS reported on /diagnostics unless ``--seed`` / ``--ideal`` are given.
+The PS is driven through the same lifecycle as ``sstp hs-test`` (configure, reset_specimen if
+offered, activate; deactivate at the end) with :class:`sstp_ros.hs_test.LabClient`. The
+emulator is built from the experiment the bag itself carries (/hs/experiment, published by the
+NS at the start of the test) unless ``--config`` names another, with the noise seed and ideal
+flag the recorded PS reported on /diagnostics unless ``--seed`` / ``--ideal`` are given.
 """
 
 from __future__ import annotations

@@ -1,17 +1,20 @@
 """Supervisor node ``supervisor``: an SSTP campaign over DDS, one HS test at a time.
 
 For every test the SSTP engine picks (Vp, Tp); the supervisor sets the NS parameters,
-re-configures the PS with the test's noise seed, resets and activates it, opens a per-test bag
+re-configures the PS with the test's noise seed (if it has one), resets it (if it offers
+reset_specimen) and activates it, opens a per-test bag
 on the recorder, starts the NS, waits for the end, closes the bag, and takes the three
 responses from the *recorded* measurement stream (the log is the evidence, not the NS's word;
 both are kept and must agree). The campaign state is in campaign.json after every test.
 
-A failed HS test (PS lost or tripped, NS abort, bag count mismatch) is recorded under
+A failed HS test (PS lost or tripped, NS abort, a bag missing samples) is recorded under
 ``failed`` in campaign.json (its partial bag kept as ``bags/test_NNN.failed-K``) and run again
-with the same id, point and noise seed, up to ``hs.max_retries`` times. Between attempts the
-supervisor brings the PS back: it cannot start processes, so when the PS does not answer it
-asks the launcher (``sstp campaign``, which restarts a PS process that exited, with bounded
-restarts) by writing ``<out>/restart_ps``, then waits for the new PS and configures it.
+with the same id, point and noise seed, up to ``hs.max_retries`` times; a completed test whose
+bag is still incomplete after that is kept with the NS's responses (``bag_complete: false``).
+Between attempts the supervisor brings the PS back: it cannot start processes, so when the PS
+does not answer it asks the launcher (``sstp campaign``, which restarts a PS process that
+exited, with bounded restarts) by writing ``<out>/restart_ps``, then waits for the new PS and
+configures it.
 """
 
 from __future__ import annotations
