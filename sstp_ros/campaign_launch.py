@@ -3,9 +3,8 @@
 Validates the campaign first (nothing starts on bad input), then starts the NS, the PS
 emulator (unless an external PS is used), the recorder (per-test bags) and the supervisor as
 separate processes on their own ROS_DOMAIN_ID, relays the supervisor's progress lines, and
-stops every process it started, by PID, whatever happens. A real-time campaign
-(``time_scale > 0``) gives NS and PS the real-time settings of ``sstp hs-test``
-(``realtime.launcher_env``).
+stops every process it started, by PID, whatever happens. NS and PS get the real-time
+settings of ``sstp hs-test`` (``realtime.launcher_env``; lock-step is pinned too).
 
 It also keeps the PS emulator alive for the supervisor's retries: a PS process that exits
 (crash, SIGKILL) or that the supervisor asks to restart (``<out>/restart_ps``) is started
@@ -62,7 +61,7 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     specs = [
         NodeSpec("ns", [*node, "ns", *ros_args({"config": str(experiment)})],
                  {**env, **launcher_env("ns", time_scale)}, ready_name="ns_integrator"),
-        NodeSpec("recorder", [*node, "recorder", "--idle"], env),
+        NodeSpec("recorder", [*node, "recorder", "--idle", "--sync"], env),
     ]
     if ps == "emulator":
         ps_params = {"config": str(experiment), "ideal": ccfg.hs.ideal, "seed": 0}

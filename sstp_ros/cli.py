@@ -25,6 +25,11 @@ from sstp_ros.config import (
     load_experiment,
 )
 
+#: Exit code of a test or campaign that completed (results printed and stored) but whose bag
+#: misses samples (``bag_complete: false`` with the counts). 0 = success, 1 = the run
+#: failed, 2 = bad input.
+EXIT_INCOMPLETE_BAG = 3
+
 
 def _print(result: dict, as_json: bool) -> None:
     if as_json:
@@ -132,6 +137,10 @@ def cmd_campaign(args) -> int:
     if not summary.get("ok"):
         print(f"sstp: campaign failed: {summary.get('reason')}", file=sys.stderr)
         return 1
+    if summary.get("incomplete_bags"):
+        print(f"sstp: campaign completed, but the bags of tests {summary['incomplete_bags']} "
+              "are incomplete (campaign.json: bag_complete, counts, failed)", file=sys.stderr)
+        return EXIT_INCOMPLETE_BAG
     return 0
 
 
@@ -151,9 +160,10 @@ HS_FIGURES = ("steps", "late_steps", "late_fraction", "steps_per_s", "latency_p5
               "jitter_max_ms", "wall_s")
 
 
-def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
-    """Run one test over DDS and print it; exit 1 with the reason when it did not complete
-    or its bag (``--record``) lost samples.
+def _hs_test(cfg, opts, as_json: bool, bench: bool = False, extra: dict | None = None) -> int:
+    """Run one test over DDS and print it; exit 1 with the reason when it did not complete,
+    ``EXIT_INCOMPLETE_BAG`` when it did but its bag (``--record``) lost samples (the
+    responses are printed all the same).
 
     ``bench`` prints only the loop figures; otherwise the responses as ``simulate`` does.
     """
@@ -166,7 +176,9 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
         return 2
     out = {"ok": result["ok"], "reason": result.get("reason", "")}
     keys = HS_FIGURES
-    record_keys = ("bag", "bag_commands", "bag_measurements", "bag_complete", "bag_note")
+    record_keys = ("bag", "bag_commands", "bag_measurements", "bag_complete", "bag_note",
+                   "recorder_window", "recorder_waits", "recorder_wait_s", "recorder_note",
+                   "recorder_drain_note")
     if bench:
         out.update(dt=cfg.simulation.dt, time_scale=opts.time_scale)
         keys += record_keys
@@ -174,17 +186,21 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
         out.update({k: result[k] for k in ("peak_du", "peak_r", "energy") if k in result})
         out.update(_test_settings(cfg, opts.vp, opts.tp, "hs"), test_id=result.get("test_id"),
                    time_scale=opts.time_scale, ideal=opts.ideal)
-        keys += ("step", "abort_monotonic_s", "unanswered_s", "silence_s", "live", *record_keys,
+        keys += ("specimen", "step", "abort_monotonic_s", "unanswered_s", "silence_s", "live",
+                 *record_keys,
                  "compensation", "J1_delay_ms", "J2_rms_pct", "J3_peak_pct")
     keys += ("rt_cpu", "rt_fifo_priority", "rt_main_thread_priority", "rt_cpu_latency_us",
              "rt_notes")
     out.update({k: result[k] for k in keys if k in result})
+    out.update(extra or {})
     _print(out, as_json)
     if not out["ok"]:
         print(f"sstp: HS test failed: {out['reason']}", file=sys.stderr)
-    if out.get("bag_note"):  # the record asked for is not whole: not a success either
-        print(f"sstp: incomplete bag: {out['bag_note']}", file=sys.stderr)
-    return 0 if out["ok"] and not out.get("bag_note") else 1
+        return 1
+    if out.get("bag_note"):  # completed, results printed; the record asked for is not whole
+        print(f"sstp: test completed, but incomplete bag: {out['bag_note']}", file=sys.stderr)
+        return EXIT_INCOMPLETE_BAG
+    return 0
 
 
 def cmd_hs_test(args) -> int:
@@ -244,7 +260,18 @@ def cmd_bench(args) -> int:
         vp, tp = (sum(b) / 2 for b in (cfg.bounds.vp, cfg.bounds.tp))
         opts = HSTestOptions(vp=vp, tp=tp, time_scale=args.time_scale, test_id="bench-loop",
                              record=Path(args.record) if args.record else None)
-        return _hs_test(cfg, opts, args.json, bench=True)
+        extra = None
+        if args.record:  # the same test without the recorder first: both rates, same run
+            from dataclasses import replace
+
+            from sstp_ros.hs_test import run_hs_test
+
+            try:
+                plain = run_hs_test(cfg, replace(opts, record=None))
+            except ValueError:  # bad input: the recorded run below says which (exit 2)
+                plain = {}
+            extra = {"steps_per_s_unrecorded": plain.get("steps_per_s")}
+        return _hs_test(cfg, opts, args.json, bench=True, extra=extra)
     raise SystemExit(f"unknown benchmark {args.what!r}")
 
 
@@ -334,7 +361,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--time-scale", type=non_negative_float, default=1.0,
                     help="loop: 1 real time, >1 slowed, 0 lock-step")
     sp.add_argument("--record", default=None,
-                    help="loop: record the test to this bag directory (recorder running)")
+                    help="loop: record the test to this bag directory (recorder running); "
+                         "the same test also runs without it first (steps_per_s_unrecorded)")
     sp.set_defaults(func=cmd_bench)
 
     sp = sub.add_parser("node", help="run a node process: ns, ps, recorder, supervisor or live")

@@ -2,8 +2,9 @@
 
 What a launch file would do: validate everything first (nothing starts on bad input), start
 the NS node and the PS emulator as separate processes (``sstp_ros.processes``) on their own
-ROS_DOMAIN_ID, drive the PS lifecycle (configure, reset, activate), start the NS, wait for its
-result file, deactivate the PS, and always stop what it started. The NS's result (responses,
+ROS_DOMAIN_ID, drive the PS lifecycle (configure, reset if the PS offers it, activate), start
+the NS, wait for its result file (and, recording, for the recorder to hold the last step),
+deactivate the PS, and always stop what it started. The NS's result (responses,
 steps, timing figures, abort reason) comes back through its ``result_file``.
 """
 
@@ -26,8 +27,16 @@ from sstp_ros.config import ExperimentConfig
 from sstp_ros.processes import NodeProcess, NodeSpec, running_nodes
 
 CALL_TIMEOUT = 15.0  # s, any single service call (discovery on a loaded 2-core machine)
-DRAIN_S = 0.3  # s: let the recorder take the last measurements off the wire
+DRAIN_S = 0.3  # s: what a failed test gives the recorder to take the last samples
+BAG_WAIT_S = 10.0  # s: longest wait for a syncing recorder to report a test's last step
 MATCH_S = 1.0  # s: let the recorder's readers match the writers before a test starts
+#: s: how long an optional PS service (``reset_specimen``) may take to show up once the PS's
+#: lifecycle services answer (they are discovered together; this only bounds the wait)
+OPTIONAL_SERVICE_S = 2.0
+#: What became of the specimen before a test (results record it): the contract makes
+#: ``reset_specimen`` optional, so a standard managed node is tested as mounted.
+SPECIMEN_RESET = "reset"
+SPECIMEN_AS_MOUNTED = "as mounted (the PS offers no reset_specimen)"
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -104,6 +113,8 @@ def node_env() -> dict[str, str]:
 class LabClient:
     """The launcher's own rclpy node: PS lifecycle, NS start, bounded waits."""
 
+    log_prefix = "sstp"  # of the lines it logs (once) about what the PS does not offer
+
     def __init__(self, name: str = "hs_test_launcher") -> None:
         import rclpy
         from lifecycle_msgs.srv import ChangeState, GetState
@@ -123,6 +134,10 @@ class LabClient:
         self.get_state = self.node.create_client(GetState, c.PS_GET_STATE_SERVICE)
         self.reset = self.node.create_client(Trigger, c.PS_RESET_SPECIMEN_SERVICE)
         self.start = self.node.create_client(Trigger, f"/{NS_NODE_NAME}/start")
+        self._offered: dict[str, bool] = {}  # optional PS services, by name
+        self._recorded: tuple[str, int, int] | None = None  # (test id, stamp, source time)
+        self.node.create_subscription(c.RECORDED_TYPE, c.RECORDED_TOPIC, self._on_recorded,
+                                      c.RECORDED_QOS)
 
     def close(self) -> None:
         import rclpy
@@ -152,8 +167,21 @@ class LabClient:
         request.transition.id = transition_id
         return self.call(self.change_state, request, timeout).success
 
-    def prepare_ps(self) -> None:
-        """Bring the PS to a fresh activation: (configure |deactivate), reset, activate."""
+    def ps_offers(self, client, what: str, timeout: float = OPTIONAL_SERVICE_S) -> bool:
+        """Whether the PS offers an optional service (asked once per client: a standard
+        managed node has only the lifecycle services); the first "no" is logged once."""
+        known = self._offered.get(client.srv_name)
+        if known is None:
+            known = self._offered[client.srv_name] = client.wait_for_service(timeout_sec=timeout)
+            if not known:
+                print(f"{self.log_prefix}: the PS offers no {client.srv_name}: {what}",
+                      file=sys.stderr, flush=True)
+        return known
+
+    def prepare_ps(self) -> str:
+        """Bring the PS to a fresh activation: (configure |deactivate), reset if the PS offers
+        it, activate. Returns what became of the specimen (``SPECIMEN_RESET`` or
+        ``SPECIMEN_AS_MOUNTED``), which results record."""
         from lifecycle_msgs.msg import Transition
         from std_srvs.srv import Trigger
 
@@ -162,11 +190,15 @@ class LabClient:
             raise HSTestError("PS configure failed (see the PS's /diagnostics and log)")
         if state == "active":
             self.transition(Transition.TRANSITION_DEACTIVATE)
-        reply = self.call(self.reset, Trigger.Request())
-        if not reply.success:
-            raise HSTestError(f"PS reset_specimen refused: {reply.message}")
+        specimen = SPECIMEN_AS_MOUNTED
+        if self.ps_offers(self.reset, "the specimen is tested as mounted (not reset)"):
+            reply = self.call(self.reset, Trigger.Request())
+            if not reply.success:
+                raise HSTestError(f"PS reset_specimen refused: {reply.message}")
+            specimen = SPECIMEN_RESET
         if not self.transition(Transition.TRANSITION_ACTIVATE):
             raise HSTestError("PS activate failed")
+        return specimen
 
     def deactivate_ps(self) -> None:
         """Best effort (the PS may be gone or already tripped to inactive)."""
@@ -195,7 +227,7 @@ class LabClient:
                       node: str | None = None) -> None:
         """Block until the recorder (or ``node``, e.g. the live view's data node) subscribes
         to every topic (their publishers must exist)."""
-        from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
+        from sstp_ros.nodes.recorder import DATA_NODE_NAME as RECORDER
 
         deadline = time.monotonic() + timeout
         for topic in topics:
@@ -209,6 +241,34 @@ class LabClient:
         # test's SCHED_FIFO nodes take both cores (measured: a recorder starved of them once
         # recorded no command at all after a 0.3 s wait)
         self.drain(MATCH_S)
+
+    def _on_recorded(self, msg, info) -> None:
+        self._recorded = (msg.frame_id, c.stamp_to_ns(msg.stamp), info["source_timestamp"])
+
+    def wait_bag(self, test_id: str, stamp_ns: int, since_ns: int,
+                 timeout: float = BAG_WAIT_S) -> bool:
+        """The drain handshake: spin until the (``--sync``) recorder reports that it holds
+        test `test_id` up to `stamp_ns`, in a report sent after `since_ns` (wall clock, ns),
+        so a bag is closed only once it holds the last step. False after `timeout` (the bag
+        check then gives the counts)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            got = self._recorded
+            if got is not None and got[0] == test_id and got[1] >= stamp_ns \
+                    and got[2] >= since_ns:
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return False
+
+    def finish_recording(self, result: dict, test_id: str, dt_ns: int, since_ns: int) -> None:
+        """After a test: wait for the recorder to hold its last closed step (no step closed:
+        a short drain)."""
+        steps = int(result.get("step") or 0)
+        if not steps:
+            self.drain(DRAIN_S)
+        elif not self.wait_bag(test_id, steps * dt_ns, since_ns):
+            result["recorder_drain_note"] = (f"the recorder did not report step {steps} "
+                                             f"within {BAG_WAIT_S:g} s")
 
     def start_ns(self) -> None:
         from std_srvs.srv import Trigger
@@ -265,10 +325,12 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
         experiment.write_text(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
         result_file = tmp / "result.json"
         python = [sys.executable, "-m", "sstp_ros.cli", "node"]
+        test_id = opts.test_id or f"hs-{os.getpid()}"
         ns_params = {
             "config": str(experiment), "vp": float(opts.vp or 0.0), "tp": float(opts.tp or 0.0),
-            "test_id": opts.test_id or f"hs-{os.getpid()}", "time_scale": float(opts.time_scale),
+            "test_id": test_id, "time_scale": float(opts.time_scale),
             "watchdog_timeout": float(opts.watchdog_timeout), "result_file": str(result_file),
+            "recorder_window": c.RECORDER_WINDOW_STEPS if opts.record else 0,
         }
         specs = [NodeSpec("ns", [*python, "ns", *ros_args(ns_params)],
                           {**env, **launcher_env("ns", opts.time_scale)},
@@ -278,18 +340,21 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             specs.append(NodeSpec("ps", [*python, "ps", *ros_args(ps_params)],
                                   {**env, **launcher_env("ps", opts.time_scale)}))
         if opts.record:
-            specs.append(NodeSpec("recorder", [*python, "recorder", "-o", str(opts.record)], env))
+            specs.append(NodeSpec("recorder", [*python, "recorder", "--sync", "-o",
+                                               str(opts.record)], env))
         if opts.live is not None:  # first: a viewer can connect while the others start
             specs.insert(0, live_spec(opts.live, env))
+        specimen, result, since_ns = "", {}, 0
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
             client = LabClient()
             try:
-                client.prepare_ps()
+                specimen = client.prepare_ps()
                 if opts.record:
                     client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
                 if opts.live is not None:
                     client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC),
                                          node=live.DATA_NODE_NAME)
+                since_ns = time.time_ns()
                 client.start_ns()
                 result = client.wait_result(result_file, procs, limit)
             except HSTestError as exc:
@@ -298,10 +363,13 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
                 if "ps" not in procs or procs["ps"].alive():  # a dead PS: no 2 s wait on it
                     client.deactivate_ps()
                 if opts.record:
-                    client.drain(DRAIN_S)
+                    client.finish_recording(result, test_id, c.dt_to_ns(cfg.simulation.dt),
+                                            since_ns)
                 client.close()
     if opts.live is not None:
         result["live"] = f"ws://127.0.0.1:{opts.live}"
+    if specimen:
+        result["specimen"] = specimen
     if opts.record:  # closed by the recorder on SIGINT when running_nodes stopped it
         result["bag"] = str(opts.record)
         result.update(recorded_streams(opts.record, int(result.get("step") or 0)))

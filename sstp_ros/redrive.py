@@ -7,11 +7,11 @@ its new measurements are compared with the recorded ones, step by step (max and 
 differences) and through the three responses. Against the ideal emulator a recorded ideal
 emulator test is reproduced exactly.
 
-The PS is driven through the same lifecycle as ``sstp hs-test`` (configure, reset_specimen,
-activate; deactivate at the end) with :class:`sstp_ros.hs_test.LabClient`. The emulator is
-built from the experiment the bag itself carries (/hs/experiment, published by the NS at the
-start of the test) unless ``--config`` names another, with the noise seed and ideal flag the
-recorded PS reported on /diagnostics unless ``--seed`` / ``--ideal`` are given.
+The PS is driven through the same lifecycle as ``sstp hs-test`` (configure, reset_specimen if
+offered, activate; deactivate at the end) with :class:`sstp_ros.hs_test.LabClient`. The
+emulator is built from the experiment the bag itself carries (/hs/experiment, published by the
+NS at the start of the test) unless ``--config`` names another, with the noise seed and ideal
+flag the recorded PS reported on /diagnostics unless ``--seed`` / ``--ideal`` are given.
 """
 
 from __future__ import annotations
@@ -220,7 +220,7 @@ def redrive(bag_path: Path, opts: RedriveOptions) -> dict:
                 client = LabClient("redrive")
                 try:
                     driver = _Driver(client, writer)
-                    client.prepare_ps()
+                    specimen = client.prepare_ps()
                     driver.wait_matched()
                     t0 = time.monotonic()
                     driver.run(commands, opts.step_timeout)
@@ -232,7 +232,7 @@ def redrive(bag_path: Path, opts: RedriveOptions) -> dict:
             if writer is not None:
                 writer.close()
     result = {"commands": len(commands), "measurements": len(driver.received),
-              "experiment": source, **settings,
+              "experiment": source, "specimen": specimen, **settings,
               "steps_per_s": len(commands) / wall_s if wall_s > 0 else None}
     result.update(compare(original, driver.received))
     if opts.record is not None:

@@ -186,6 +186,9 @@ CASES = {
                                 ["flush_period", "nan"]),
     "record:chunk_size_zero": (["record", "-o", "{root}/rec", "--chunk-size", "0"], 2,
                                ["chunk_size", "0"]),
+    "record:depth_zero": (["record", "-o", "{root}/rec", "--depth", "0"], 2, ["--depth"]),
+    "record:discovery_period_nan": (["record", "-o", "{root}/rec", "--discovery-period",
+                                     "nan"], 2, ["--discovery-period", "'nan'"]),
     "record:holds_a_bag": (["record", "-o", "{good}"], 2, ["{good}", "already holds a bag"]),
     # numbers: NaN, inf, 0, negative where meaningless; not a number; missing files
     "simulate:vp_nan": (["simulate", "--vp", "nan", "--tp", "2"], 2, ["--vp", "'nan'"]),

@@ -8,10 +8,16 @@ recorder never fails to match a publisher, and never asks for history nobody kee
 
 Subscriptions are ``raw=True``: the CDR bytes DDS delivered are stored as they are (rclpy's
 ``serialize_message`` appends uninitialised padding that strict readers reject). The
-executor thread only queues (topic, bytes, receive time, source time); a writer thread owns
-the :class:`~sstp_ros.bag.BagWriter` (chunking, zstd, flushing), so compression never delays
-a callback. A deep KEEP_LAST reader queue (``--depth``, default 1000 = 1 s at 1 kHz) absorbs
-executor stalls without ever back-pressuring the publishers, as KEEP_ALL would.
+subscriptions live on a data node (``recorder_data``) served by :class:`runtime.DataPath`
+(one rcl wait set, take -> queue; no executor: rclpy's cost per message halved the
+lock-step rate); it only queues (topic, bytes, receive time, source time), and a writer
+thread owns the :class:`~sstp_ros.bag.BagWriter` (chunking, zstd, flushing), so compression
+never delays a take. A deep KEEP_LAST reader queue (``--depth``, default 1000 = 1 s at
+1 kHz) absorbs stalls without ever back-pressuring the publishers, as KEEP_ALL would.
+
+``--sync`` (what the launchers use) publishes on /hs/recorded how far the bag holds the
+current test (:class:`SyncProgress`), so that a lock-step NS never outruns the recorder and
+a launcher closes a bag only once it holds the last step (docs/recording.md).
 
 SIGINT/SIGTERM close the bag cleanly (summary, metadata.yaml); after SIGKILL the file is
 readable up to its last complete chunk (``sstp_ros.bag.reindex`` completes it).
@@ -39,11 +45,20 @@ from std_srvs.srv import Trigger
 
 from sstp_ros import bag
 from sstp_ros import contract as c
+from sstp_ros.arguments import Parser, non_negative_float, positive_float, positive_int
 from sstp_ros.msg_definitions import DefinitionNotFoundError
+from sstp_ros.nodes import runtime
 
 NODE_NAME = "recorder"
+DATA_NODE_NAME = f"{NODE_NAME}_data"  # holds the recording subscriptions
 DEFAULT_DEPTH = 1000
 DEFAULT_DISCOVERY_PERIOD = 0.2
+#: s: the data path sleeps this long after each take, so one wake-up takes a batch (at
+#: 4000 steps/s about 16 messages); far below what the reader queues and the NS's
+#: recorder_window hold (128 steps)
+DEFAULT_TAKE_PERIOD = 0.002
+SYNC_EVERY = 64  # HS messages between two /hs/recorded reports (and a 20 ms timer)
+SYNC_PERIOD = 0.02  # s
 
 
 @dataclass(frozen=True)
@@ -247,6 +262,49 @@ class TopicDiscovery:
     def _skip(self, topic: str, reason: str) -> None:
         self._seen.add(topic)
         self._node.get_logger().warning(f"not taking {topic}: {reason}")
+class SyncProgress:
+    """How far the bag holds the current test, published on /hs/recorded (``--sync``).
+
+    The test is the last one announced on /hs/experiment; the progress is the smaller of the
+    newest /hs/command and /hs/measurement stamps taken since then (stamps restart at every
+    test), read from the CDR bytes. Reported every ``SYNC_EVERY`` HS messages from the data
+    path, and by :meth:`publish_if_changed` (a timer) so the last steps are reported too.
+    """
+
+    def __init__(self, publisher) -> None:
+        self._pub = publisher
+        self._msg = c.RECORDED_TYPE()
+        self._last = {c.COMMAND_TOPIC: 0, c.MEASUREMENT_TOPIC: 0}
+        self._count = 0
+        self._published = -1
+
+    def experiment(self, data: bytes) -> None:
+        from rclpy.serialization import deserialize_message
+
+        try:
+            test, _ = c.parse_experiment_text(deserialize_message(data, c.EXPERIMENT_TYPE).data)
+        except ValueError:
+            return
+        self._msg.frame_id = str(test.get("test_id", ""))
+        self._last = dict.fromkeys(self._last, 0)
+        self._published = -1
+
+    def hs(self, topic: str, data: bytes) -> None:
+        self._last[topic] = c.cdr_stamp_ns(data)
+        self._count += 1
+        if self._count % SYNC_EVERY == 0:
+            self._publish()
+
+    def publish_if_changed(self) -> None:
+        if self._msg.frame_id and min(self._last.values()) != self._published:
+            self._publish()
+
+    def _publish(self) -> None:
+        ns = min(self._last.values())
+        self._published = ns
+        stamp = self._msg.stamp
+        stamp.sec, stamp.nanosec = divmod(ns, c.NS_PER_S)
+        self._pub.publish(self._msg)
 
 
 class Recorder(Node):
@@ -259,6 +317,7 @@ class Recorder(Node):
         *,
         depth: int = DEFAULT_DEPTH,
         discovery_period: float = DEFAULT_DISCOVERY_PERIOD,
+        sync: bool = False,
     ) -> None:
         super().__init__(NODE_NAME)
         self._sink = sink
@@ -266,6 +325,14 @@ class Recorder(Node):
         self._discovery = TopicDiscovery(self, select)
         self._depth = depth
         self._subs: dict[str, object] = {}
+        #: the subscriptions' node, served by a DataPath thread (``spin``), not the executor
+        self.data_node = rclpy.create_node(DATA_NODE_NAME, context=self.context,
+                                           start_parameter_services=False)
+        self.sync: SyncProgress | None = None
+        if sync:
+            self.sync = SyncProgress(self.data_node.create_publisher(
+                c.RECORDED_TYPE, c.RECORDED_TOPIC, c.RECORDED_QOS))
+            self.create_timer(SYNC_PERIOD, self.sync.publish_if_changed)
         self.discover()
         self._timer = self.create_timer(discovery_period, self.discover)
         # per-test bags: set ``next_bag`` then call ``~/split`` ("" = record nothing)
@@ -289,7 +356,7 @@ class Recorder(Node):
         for t in self._discovery.new_topics():
             self._put(_NewTopic(t.topic, t.msgtype, [offered_qos_dict(q) for q in t.offered],
                                 t.type_hash))
-            self._subs[t.topic] = self.create_subscription(
+            self._subs[t.topic] = self.data_node.create_subscription(
                 t.msg_class,
                 t.topic,
                 self._callback(t.topic),
@@ -300,11 +367,23 @@ class Recorder(Node):
 
     def _callback(self, topic: str) -> Callable[[bytes, dict], None]:
         put = self._put
+        sync, track = self.sync, None
+        if sync is not None and topic in (c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC):
+            def track(data: bytes) -> None:
+                sync.hs(topic, data)
+        elif sync is not None and topic == c.EXPERIMENT_TOPIC:
+            track = sync.experiment
+        if track is None:
+            def on_message(data: bytes, info: dict) -> None:
+                put((topic, data, info["received_timestamp"], info["source_timestamp"]))
 
-        def on_message(data: bytes, info: dict) -> None:
+            return on_message
+
+        def on_tracked_message(data: bytes, info: dict) -> None:
             put((topic, data, info["received_timestamp"], info["source_timestamp"]))
+            track(data)
 
-        return on_message
+        return on_tracked_message
 
 
 def _message_class(msgtype: str) -> type:
@@ -321,8 +400,8 @@ def default_bag_dir() -> Path:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="recorder", description="Record topics to a rosbag2-compatible MCAP bag."
+    parser = Parser(
+        prog="sstp record", description="Record topics to a rosbag2-compatible MCAP bag."
     )
     parser.add_argument("-a", "--all", action="store_true", help="every topic (the default)")
     parser.add_argument("--topics", nargs="+", default=[], metavar="T", help="exact names")
@@ -333,7 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--idle", action="store_true",
         help="open no bag until ~/split is called (per-test bags; -o is then ignored)",
     )
-    parser.add_argument("--depth", type=int, default=DEFAULT_DEPTH, help="reader queue depth")
+    parser.add_argument("--depth", type=positive_int, default=DEFAULT_DEPTH,
+                        help="reader queue depth")
     parser.add_argument(
         "--chunk-size", type=int, default=bag.DEFAULT_CHUNK_SIZE, help="bytes per MCAP chunk"
     )
@@ -344,7 +424,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="max seconds a message waits in an unwritten chunk",
     )
     parser.add_argument(
-        "--discovery-period", type=float, default=DEFAULT_DISCOVERY_PERIOD, help="seconds"
+        "--discovery-period", type=positive_float, default=DEFAULT_DISCOVERY_PERIOD, help="seconds"
+    )
+    parser.add_argument(
+        "--take-period", type=non_negative_float, default=DEFAULT_TAKE_PERIOD,
+        help="seconds between two takes of every queued message (0: one wake-up a message)",
+    )
+    parser.add_argument(
+        "--sync", action="store_true",
+        help=f"publish on {c.RECORDED_TOPIC} how far the bag holds the current test "
+             "(lock-step NS and launchers wait for it)",
     )
     return parser
 
@@ -369,12 +458,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     out = None if args.idle else (args.output or default_bag_dir())
     sink = BagThread(make_writer(out) if out else None, make_writer)
+    sys.setswitchinterval(runtime.SWITCH_INTERVAL_S)  # the writer thread never stalls a take
     rclpy.init(args=argv)
-    node = None
+    node = data_path = None
     executor = SingleThreadedExecutor()
     try:
-        node = Recorder(sink, select, depth=args.depth, discovery_period=args.discovery_period)
+        node = Recorder(sink, select, depth=args.depth, discovery_period=args.discovery_period,
+                        sync=args.sync)
         executor.add_node(node)
+        data_path = runtime.DataPath(node.data_node, batch_s=args.take_period)
+        data_path.start()
         print(c.ready_line(NODE_NAME), flush=True)
         print(f"recording to {out or '(idle until ~/split)'}", flush=True)
         executor.spin()
@@ -382,7 +475,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         pass
     finally:
         executor.shutdown()
+        if data_path is not None:
+            data_path.shutdown()
         if node is not None:
+            node.data_node.destroy_node()
             node.destroy_node()
         rclpy.try_shutdown()
         info = sink.stop()

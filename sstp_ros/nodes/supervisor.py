@@ -1,17 +1,20 @@
 """Supervisor node ``supervisor``: an SSTP campaign over DDS, one HS test at a time.
 
 For every test the SSTP engine picks (Vp, Tp); the supervisor sets the NS parameters,
-re-configures the PS with the test's noise seed, resets and activates it, opens a per-test bag
+re-configures the PS with the test's noise seed (if it has one), resets it (if it offers
+reset_specimen) and activates it, opens a per-test bag
 on the recorder, starts the NS, waits for the end, closes the bag, and takes the three
 responses from the *recorded* measurement stream (the log is the evidence, not the NS's word;
 both are kept and must agree). The campaign state is in campaign.json after every test.
 
-A failed HS test (PS lost or tripped, NS abort, bag count mismatch) is recorded under
+A failed HS test (PS lost or tripped, NS abort, a bag missing samples) is recorded under
 ``failed`` in campaign.json (its partial bag kept as ``bags/test_NNN.failed-K``) and run again
-with the same id, point and noise seed, up to ``hs.max_retries`` times. Between attempts the
-supervisor brings the PS back: it cannot start processes, so when the PS does not answer it
-asks the launcher (``sstp campaign``, which restarts a PS process that exited, with bounded
-restarts) by writing ``<out>/restart_ps``, then waits for the new PS and configures it.
+with the same id, point and noise seed, up to ``hs.max_retries`` times; a completed test whose
+bag is still incomplete after that is kept with the NS's responses (``bag_complete: false``).
+Between attempts the supervisor brings the PS back: it cannot start processes, so when the PS
+does not answer it asks the launcher (``sstp campaign``, which restarts a PS process that
+exited, with bounded restarts) by writing ``<out>/restart_ps``, then waits for the new PS and
+configures it.
 """
 
 from __future__ import annotations
@@ -27,8 +30,8 @@ import numpy as np
 
 from sstp_ros import bag
 from sstp_ros import contract as c
-from sstp_ros.campaign import Campaign, load_campaign
-from sstp_ros.hs_test import DRAIN_S, HSTestError, LabClient
+from sstp_ros.campaign import Campaign, IncompleteRecord, load_campaign
+from sstp_ros.hs_test import HSTestError, LabClient, recorded_streams
 from sstp_ros.nodes.ns_node import NS_NODE_NAME
 from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
 from sstp_ros.physics.responses import RESPONSE_NAMES, responses_from_history
@@ -42,6 +45,8 @@ PS_RECOVERY_S = 90.0  # s: how long a lost PS may take to come back (process sta
 class SupervisorClient(LabClient):
     """The lab client plus parameters of other nodes, recorder splits and campaign status."""
 
+    log_prefix = NODE_NAME  # the campaign launcher relays "supervisor:" lines
+
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         from rcl_interfaces.srv import SetParameters
@@ -52,6 +57,7 @@ class SupervisorClient(LabClient):
             for name in (NS_NODE_NAME, c.PS_NODE_NAME, RECORDER)
         }
         self.split_client = self.node.create_client(Trigger, f"/{RECORDER}/split")
+        self._ps_takes_seed: bool | None = None  # unknown until the first test
         self.diag = self.node.create_publisher(
             c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, c.DIAGNOSTICS_QOS
         )
@@ -75,10 +81,27 @@ class SupervisorClient(LabClient):
             raise HSTestError(f"recorder split failed: {reply.message}")
         return json.loads(reply.message)
 
-    def prepare_ps_for_test(self, seed: int) -> None:
-        """Reset (with this test's noise seed; a real actuator ignores it) and activate."""
-        self.set_parameters(c.PS_NODE_NAME, {"seed": int(seed)})
-        self.prepare_ps()
+    def prepare_ps_for_test(self, seed: int) -> str:
+        """This test's noise seed (if the PS has a ``seed`` parameter: the emulator; a real
+        actuator has none), reset (if offered) and activate; what became of the specimen."""
+        if self._ps_takes_seed is not False:
+            self._ps_takes_seed = self._set_ps_seed(seed)
+        return self.prepare_ps()
+
+    def _set_ps_seed(self, seed: int) -> bool:
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        client = self._set[c.PS_NODE_NAME]
+        if not self.ps_offers(client, "no noise seed is set"):
+            return False
+        request = SetParameters.Request()
+        request.parameters = [Parameter("seed", value=int(seed)).to_parameter_msg()]
+        result = self.call(client, request).results[0]
+        if not result.successful and self._ps_takes_seed is None:
+            print(f"supervisor: the PS has no parameter seed ({result.reason}): no noise seed"
+                  " is set", flush=True)
+        return bool(result.successful)
 
     def recover_ps(self, out_dir: Path, timeout: float = PS_RECOVERY_S) -> None:
         """After a failed test: a PS that answers is deactivated; one that does not is
@@ -174,9 +197,10 @@ class DDSTestRunner:
     """The campaign's HS runner: one test over DDS through long-lived NS, PS and recorder."""
 
     def __init__(self, client: SupervisorClient, experiment: Path, out_dir: Path,
-                 time_scale: float, watchdog_timeout: float, n_steps: int):
+                 time_scale: float, watchdog_timeout: float, n_steps: int, dt_ns: int):
         self.client, self.experiment, self.out_dir = client, experiment, out_dir
         self.time_scale, self.watchdog_timeout = time_scale, watchdog_timeout
+        self.dt_ns = dt_ns
         self.limit = 60.0 + 0.01 * n_steps * (1 + time_scale)
         self.view: CampaignView | None = None  # set once the campaign exists
         self._tmp = Path(tempfile.mkdtemp(prefix="sstp-supervisor-"))
@@ -193,36 +217,46 @@ class DDSTestRunner:
         result_file.unlink(missing_ok=True)  # a retry must not read the failed attempt's result
         if self.view is not None:
             self.view.prepare()
+        name = f"test_{test_id:03d}"
         client.set_parameters(NS_NODE_NAME, {
-            "config": str(self.experiment), "vp": vp, "tp": tp, "test_id": f"test_{test_id:03d}",
+            "config": str(self.experiment), "vp": vp, "tp": tp, "test_id": name,
             "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,
-            "result_file": str(result_file),
+            "result_file": str(result_file), "recorder_window": c.RECORDER_WINDOW_STEPS,
         })
-        client.prepare_ps_for_test(seed)
+        specimen = client.prepare_ps_for_test(seed)
         client.split(bag_dir)
         if self.view is not None:
             self.view.publish()
+        result: dict = {}
         try:
+            since_ns = time.time_ns()
             client.start_ns()
             result = self._wait(result_file)
         finally:
             client.deactivate_ps()
-            client.drain(DRAIN_S)
+            client.finish_recording(result, name, self.dt_ns, since_ns)
             client.split(None)
+        timing = {k: result.get(k) for k in ("steps", "late_steps", "steps_per_s",
+                                             "latency_p50_ms", "latency_p99_ms", "wall_s",
+                                             "recorder_waits", "recorder_wait_s")}
         try:
             if not result.get("ok"):
                 raise HSTestError(f"test {test_id}: {result.get('reason')}")
-            responses, count = recorded_responses(bag_dir)
-            if count != result["steps"]:
-                raise HSTestError(f"test {test_id}: bag holds {count} measurements for "
-                                  f"{result['steps']} steps")
-        except HSTestError as exc:  # keep the failed attempt's bag as evidence
+            counts = recorded_streams(bag_dir, result["steps"])
+            if not counts["bag_complete"]:
+                raise IncompleteRecord(f"test {test_id}: incomplete bag: {counts['bag_note']}", {
+                    **{k: result[k] for k in RESPONSE_NAMES}, **counts,
+                    "responses_from": "ns (the bag is incomplete)", "specimen": specimen,
+                    "ns": timing})
+            responses, _ = recorded_responses(bag_dir)
+        except (HSTestError, IncompleteRecord) as exc:  # keep the failed attempt's bag
             kept = self._keep_failed_bag(bag_dir)
-            raise HSTestError(f"{exc} (partial bag {kept.relative_to(self.out_dir)})"
-                              if kept else str(exc)) from None
-        timing = {k: result.get(k) for k in ("steps", "late_steps", "steps_per_s",
-                                             "latency_p50_ms", "latency_p99_ms", "wall_s")}
-        return {**responses, "bag": str(bag_rel),
+            where = f" (partial bag {kept.relative_to(self.out_dir)})" if kept else ""
+            if isinstance(exc, IncompleteRecord):
+                exc.result["bag"] = str(kept.relative_to(self.out_dir)) if kept else None
+                raise IncompleteRecord(f"{exc}{where}", exc.result) from None
+            raise HSTestError(f"{exc}{where}") from None
+        return {**responses, "bag": str(bag_rel), "bag_complete": True, "specimen": specimen,
                 "ns": {**{k: result[k] for k in RESPONSE_NAMES}, **timing}}
 
     @staticmethod
@@ -273,7 +307,8 @@ def main(argv: list[str] | None = None) -> int:
         client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
         n_steps = round(ecfg.simulation.duration / ecfg.simulation.dt)
         runner = DDSTestRunner(client, Path(args.experiment).resolve(), args.out,
-                               args.time_scale, args.watchdog_timeout, n_steps)
+                               args.time_scale, args.watchdog_timeout, n_steps,
+                               c.dt_to_ns(ecfg.simulation.dt))
 
         def retry(test_id: int, attempt: int, reason: str) -> None:
             print(f"supervisor: test {test_id} attempt {attempt} failed: {reason}; retrying",
@@ -283,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
             client.recover_ps(args.out)
 
         campaign = Campaign(ccfg, ecfg, args.out, runner, resume=args.resume,
-                            retry_on=(HSTestError,), on_failure=retry)
+                            retry_on=(HSTestError, IncompleteRecord), on_failure=retry)
         runner.view = CampaignView(client.node, campaign)
 
         def progress(line: str) -> None:
