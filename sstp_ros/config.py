@@ -156,6 +156,21 @@ class CompensationConfig(StrictModel):
     ats_window: Annotated[int, Field(ge=10)] = 200  # steps of history in the ats fit
 
 
+class ServoConfig(StrictModel):
+    """The PS's servo clock in real-time tests (``sstp_ros.physics.servo``).
+
+    ``rate_hz`` is the servo loop's wall-clock rate; the NS step in wall time (dt *
+    time_scale) must be a whole number N of its periods. ``order``: Lagrange order of
+    prediction/correction; ``slowdown_after`` / ``slowdown_time`` [s]: extrapolation at full
+    rate before the clock slows down, and the length of its ramp to rest (and back).
+    """
+
+    rate_hz: PositiveFloat = 1000.0
+    order: Annotated[int, Field(ge=1, le=4)] = 3
+    slowdown_after: NonNegativeFloat = 0.005
+    slowdown_time: PositiveFloat = 0.005
+
+
 class BoundsConfig(StrictModel):
     vp: Interval = [0.177, 0.607]
     tp: Interval = [0.957, 3.098]
@@ -177,6 +192,7 @@ class ExperimentConfig(StrictModel):
     actuator: ActuatorConfig = ActuatorConfig()
     noise: NoiseConfig = NoiseConfig()
     compensation: CompensationConfig = CompensationConfig()
+    servo: ServoConfig = ServoConfig()
     bounds: BoundsConfig = BoundsConfig()
 
     @model_validator(mode="after")
