@@ -137,3 +137,36 @@ def test_servo_settings_from_config_checks_the_step_is_whole_periods():
     assert servo_settings(cfg, 2.0).ticks_per_step == 2
     with pytest.raises(ValueError, match="servo.rate_hz"):
         servo_settings(cfg, 1.5 + 1e-3)
+
+
+# --- the offline real-time simulator: servo clock + emulated lab per tick ---------------------
+def test_offline_servo_run_without_stall_is_the_ideal_hs_bit_for_bit():
+    from sstp_ros.physics.simulate import simulate, simulate_servo
+
+    cfg = load_experiment()
+    ideal = simulate(cfg, 0.607, 2.43, "hs").responses
+    res, counters = simulate_servo(cfg, 0.607, 2.43, ideal=True)
+    assert {k: float(v[0]) for k, v in res.responses.items()} == {
+        k: float(v[0]) for k, v in ideal.items()}
+    assert counters["servo_held_ticks"] == counters["servo_predicted_ticks"] == 0
+
+
+def test_offline_servo_run_through_a_60_ms_stall_predicts_holds_and_stays_within_1pct():
+    from sstp_ros.physics.simulate import simulate, simulate_servo
+
+    cfg = load_experiment()
+    ideal = simulate(cfg, 0.607, 2.43, "hs").responses
+    res, counters = simulate_servo(cfg, 0.607, 2.43, ideal=True, stalls=((5000, 60),))
+    assert counters["servo_predicted_ticks"] > 0 and counters["servo_held_ticks"] > 0
+    for key, value in ideal.items():
+        assert abs(res.responses[key][0] / value[0] - 1) < 0.01, key
+
+
+def test_actuator_delay_is_wall_time_j1_halves_in_a_test_slowed_2x():
+    from sstp_ros.physics.simulate import simulate_servo
+
+    cfg = load_experiment("config/actuator_delay20.yaml")
+    j1 = {ts: simulate_servo(cfg, 0.44, 2.2, time_scale=ts, compensation=False)[0]
+          .tracking["J1_delay_ms"][0] for ts in (1.0, 2.0)}
+    assert j1[1.0] == pytest.approx(20.0, abs=1.0)
+    assert j1[2.0] == pytest.approx(j1[1.0] / 2, abs=1.0)

@@ -44,14 +44,15 @@ class EmulatedPS:
     @classmethod
     def from_config(
         cls, cfg: ExperimentConfig, model: str = "hs", ideal: bool = False, n: int = 1,
-        seed: int | None = 0,
+        seed: int | None = 0, dt: float | None = None,
     ) -> EmulatedPS:
-        """model 'hs' = the degrading specimen, 'cs' = the classical model of it."""
+        """model 'hs' = the degrading specimen, 'cs' = the classical model of it; ``dt``: time
+        per call of :meth:`respond` (default the NS step; a servo tick in real time)."""
         cfgs = [e.hs_model if model == "hs" else e.cs_model for e in cfg.specimen]
         return cls(
             build_restoring(cfgs),
             tuple(e.name for e in cfg.specimen),
-            cfg.simulation.dt,
+            cfg.simulation.dt if dt is None else dt,
             actuator=IDEAL_ACTUATOR if ideal else cfg.actuator,
             noise=NO_NOISE if ideal else cfg.noise,
             n=n,
@@ -66,6 +67,7 @@ class EmulatedPS:
         self.state = virgin_state(n, m)
         self.plant.reset()
         self.last_command = np.zeros((n, m))
+        self._measured = (np.zeros(m), np.zeros(m))
         self.held = False
         self.rng = np.random.default_rng(self.seed)
 
@@ -95,6 +97,14 @@ class EmulatedPS:
             self.hold()
             raise ActuatorFault(reason)
         return disp.reshape(out_shape), force.reshape(out_shape)
+
+    # --- the hardware interface (sstp_ros.hardware): one test, per servo tick or command ---
+    def apply(self, setpoint: np.ndarray) -> None:
+        """Move to ``setpoint`` over one ``dt``; :meth:`read` then gives the transducers."""
+        self._measured = self.respond(setpoint)
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._measured
 
     def hold(self) -> None:
         """Safe state: the actuator stays where it is and accepts no further command."""

@@ -46,6 +46,7 @@ from enum import IntEnum
 import numpy as np
 
 from sstp_ros.config import ExperimentConfig
+from sstp_ros.physics.actuator import ActuatorFault, ActuatorLimits
 
 EPS = 1e-12  # servo-time comparisons [s]
 
@@ -253,3 +254,29 @@ class ServoClock:
             "servo_clamped_ticks": self.clamped,
             "servo_max_horizon_ms": self.max_horizon * 1e3,
         }
+
+
+class ServoLoop:
+    """One servo tick of a PS: clock -> set-point -> device -> transducers -> answers.
+
+    The same body runs on the PS node's servo thread and in the offline simulator
+    (``simulate.simulate_servo``). ``device`` has ``apply(setpoint)`` and ``read()``
+    (``sstp_ros.hardware``); every reading is checked against the force limit.
+    """
+
+    def __init__(self, clock: ServoClock, device, limits: ActuatorLimits) -> None:
+        self.clock, self.device, self.limits = clock, device, limits
+        self._readings: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def tick(self) -> list[tuple[object, np.ndarray, np.ndarray]]:
+        """Run one tick; returns the (tag, displacement, force) answers due now. Raises
+        ActuatorFault when the load cell reads over the force limit (the caller holds)."""
+        reached, answers = self.clock.tick()
+        self.device.apply(self.clock.setpoint)
+        disp, force = self.device.read()
+        reason = self.limits.check_force(force)
+        if reason:
+            raise ActuatorFault(reason)
+        if reached is not None:
+            self._readings[reached] = (np.array(disp, dtype=float), np.array(force, dtype=float))
+        return [(tag, *self._readings.pop(step)) for tag, step in answers]

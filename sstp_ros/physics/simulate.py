@@ -129,3 +129,67 @@ def simulate(
     if lab and compensation:
         comp = make_compensator(cfg.compensation, cfg.simulation.dt, (ag.n, structure.n_act))
     return run_hybrid(ns, ps, record, comp, tracking)
+
+
+def simulate_servo(
+    cfg: ExperimentConfig,
+    vp=None,
+    tp=None,
+    time_scale: float = 1.0,
+    ideal: bool = False,
+    seed: int | None = 0,
+    compensation: bool = True,
+    latency_ticks: int = 0,
+    stalls: tuple[tuple[int, int], ...] = (),
+    timeout: float = 2.0,
+) -> tuple[SimulationResult, dict[str, float]]:
+    """One real-time test offline: the NS, the PS's servo clock and the emulated lab per tick.
+
+    The same models as a real-time test over DDS (``servo.ServoLoop`` on the PS's servo
+    thread), with the transport replaced by a rule: the NS's next target reaches the PS
+    ``latency_ticks`` servo ticks after the measurement that triggered it (0: before the next
+    tick), and nothing arrives during a stall ``(first tick, ticks)``. Returns the result (as
+    :func:`simulate`, with tracking) and the servo counters.
+    """
+    from sstp_ros.physics.servo import ServoClock, ServoLoop, servo_settings
+
+    settings = servo_settings(cfg, time_scale, timeout)
+    structure = Structure.from_config(cfg)
+    ns = NumericalSubstructure(structure, cfg.simulation.integrator, cfg.simulation.dt,
+                               ground_motion(cfg, vp, tp))
+    lab = not ideal
+    ps = EmulatedPS.from_config(cfg, "hs", ideal=ideal, seed=seed, dt=settings.wall_period)
+    m = structure.n_act
+    comp = (make_compensator(cfg.compensation, cfg.simulation.dt, (1, m))
+            if lab and compensation else NoCompensation((1, m)))
+    loop = ServoLoop(ServoClock(settings, np.zeros(m)), ps, ps.limits)
+    tracker = ResponseTracker(1, m)
+    targets, measured = [], []
+    stalled = set()
+    for first, length in stalls:
+        stalled.update(range(first, first + length))
+    tick, send_at, cmd = 0, 0, None
+    counters: dict[str, float] = {}
+    while not ns.done:
+        if cmd is None:
+            target = ns.next_command()
+            cmd = comp.command(target)
+            targets.append(target[0])
+        if tick >= send_at and tick not in stalled and cmd is not None and send_at >= 0:
+            loop.clock.push(cmd[0], ns.k + 1)
+            send_at = -1  # sent; the next one waits for this step's answer
+        for _tag, du, r in loop.tick():
+            du, r = du.reshape(1, m), r.reshape(1, m)
+            comp.observe(cmd, du)
+            tracker.update(du, r)
+            ns.close_step(r)
+            measured.append(du[0])
+            counters = loop.clock.counters()  # up to the last answer, not the idle tail
+            cmd, send_at = None, tick + 1 + latency_ticks
+        tick += 1
+        if loop.clock.timed_out:
+            raise ActuatorFault(f"step {ns.k + 1}: servo timed out (no target)")
+    crit = tracking_criteria(np.array(targets), np.array(measured), ns.dt)
+    result = SimulationResult(tracker.summary(), ns.n_steps, {},
+                              {k: np.array([v]) for k, v in crit.items()})
+    return result, counters
