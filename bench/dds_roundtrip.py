@@ -3,8 +3,8 @@
 The client (this process) publishes a JointState command on /hs/command, waits for the
 measurement with the same stamp on /hs/measurement, and only then sends the next: exactly
 what the NS integrator does with ``time_scale = 0``. The PS node runs as a separate process
-(``sstp_ros.nodes.ps_node``) with a trivial echo model, so the figure is the contract's
-overhead (DDS + rclpy + the node's checks), not physics.
+(``sstp_ros.nodes.ps_node``) over the loopback spring (``hardware:=loopback``), so the figure
+is the contract's overhead (DDS + rclpy + the node's checks), not physics.
 
     python bench/dds_roundtrip.py [--steps 2000] [--actuators 1]
 """
@@ -12,8 +12,8 @@ overhead (DDS + rclpy + the node's checks), not physics.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -29,29 +29,18 @@ from sstp_ros.processes import NodeSpec, running_nodes  # noqa: E402
 DT_NS = 10_000_000
 
 
-class EchoPS:
-    """PS model that accepts everything and measures exactly what it was told (zero force)."""
+def experiment(actuators: int, directory: Path) -> Path:
+    """The default experiment with `actuators` identical elements act1..actN."""
+    import yaml
 
-    def __init__(self, m: int) -> None:
-        self.actuator_ids = [f"act{i + 1}" for i in range(m)]
-        self.zero = np.zeros(m)
+    from sstp_ros.config import DEFAULT_EXPERIMENT
 
-    def reset(self) -> None:
-        pass
-
-    def check_command(self, du_cmd: np.ndarray, dt: float) -> str | None:
-        return None
-
-    def respond(self, du_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return du_cmd, self.zero
-
-    def hold(self) -> None:
-        pass
-
-
-def make_echo_ps(params: object) -> EchoPS:
-    """The bench's model factory (in the node process); actuator count from the environment."""
-    return EchoPS(int(os.environ.get("SSTP_BENCH_ACTUATORS", "1")))
+    data = yaml.safe_load(DEFAULT_EXPERIMENT.read_text())
+    element = data["specimen"][0]
+    data["specimen"] = [{**element, "name": f"act{i + 1}"} for i in range(actuators)]
+    path = directory / "bench_experiment.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
 
 
 def run(steps: int, warmup: int, actuators: int) -> dict[str, float]:
@@ -64,13 +53,13 @@ def run(steps: int, warmup: int, actuators: int) -> dict[str, float]:
     domain = ros_env.domain_id_for()
     env = ros_env.apply_isolated_env(domain)
     env["PYTHONPATH"] = f"{ROOT}:{ROOT / 'bench'}"
-    env["SSTP_BENCH_ACTUATORS"] = str(actuators)
+    tmp = tempfile.TemporaryDirectory()
     argv = [
         sys.executable, "-m", "sstp_ros.nodes.ps_node", "--ros-args",
-        "-p", "model_factory:=dds_roundtrip:make_echo_ps",
+        "-p", "hardware:=loopback", "-p", f"config:={experiment(actuators, Path(tmp.name))}",
         "-p", "diagnostics_period:=0.0",
     ]
-    with running_nodes([NodeSpec("ps", argv, env)]):
+    with tmp, running_nodes([NodeSpec("ps", argv, env)]):
         rclpy.init(domain_id=domain)
         node = rclpy.create_node("bench_client")
         executor = SingleThreadedExecutor()

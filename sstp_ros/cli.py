@@ -133,9 +133,13 @@ def cmd_redrive(args) -> int:
 HS_FIGURES = ("steps", "late_steps", "late_fraction", "steps_per_s", "latency_p50_ms",
               "latency_p99_ms", "latency_max_ms", "jitter_p50_ms", "jitter_p99_ms",
               "jitter_max_ms", "wall_s")
+#: the PS's servo clock in a real-time test (docs/contract.md)
+SERVO_FIGURES = ("ps_paced", "servo_rate_hz", "servo_ticks", "servo_predicted_ticks",
+                 "servo_slowdown_ticks", "servo_held_ticks", "servo_late_targets",
+                 "servo_clamped_ticks", "servo_max_horizon_ms", "servo_overruns")
 
 
-def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
+def _hs_test(cfg, opts, as_json: bool, bench: bool = False, floor: dict | None = None) -> int:
     """Run one test over DDS and print it; exit 1 with the reason when it did not complete
     or its bag (``--record``) lost samples.
 
@@ -149,7 +153,7 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
         print(f"sstp: {exc}", file=sys.stderr)
         return 2
     out = {"ok": result["ok"], "reason": result.get("reason", "")}
-    keys = HS_FIGURES
+    keys = HS_FIGURES + SERVO_FIGURES
     record_keys = ("bag", "bag_commands", "bag_measurements", "bag_complete", "bag_note")
     if bench:
         out.update(dt=cfg.simulation.dt, time_scale=opts.time_scale)
@@ -163,12 +167,33 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False) -> int:
     keys += ("rt_cpu", "rt_fifo_priority", "rt_main_thread_priority", "rt_cpu_latency_us",
              "rt_notes")
     out.update({k: result[k] for k in keys if k in result})
+    if bench:
+        out.update(_loop_ratios(out, floor or {}))
     _print(out, as_json)
     if not out["ok"]:
         print(f"sstp: HS test failed: {out['reason']}", file=sys.stderr)
     if out.get("bag_note"):  # the record asked for is not whole: not a success either
         print(f"sstp: incomplete bag: {out['bag_note']}", file=sys.stderr)
     return 0 if out["ok"] and not out.get("bag_note") else 1
+
+
+def _loop_ratios(out: dict, floor: dict) -> dict:
+    """The HS loop against the machine's floor measured in the same run (docs/performance.md),
+    and the servo's held/predicted fractions of its ticks."""
+    ratios: dict[str, object] = dict(floor)
+    ticks = out.get("servo_ticks") or 0
+    if ticks:
+        ratios["servo_held_fraction"] = out["servo_held_ticks"] / ticks
+        ratios["servo_predicted_fraction"] = out["servo_predicted_ticks"] / ticks
+        ratios["servo_late_target_fraction"] = out["servo_late_targets"] / max(1, out["steps"])
+    if floor and "late_fraction" in out:
+        f = floor["floor_late_fraction"]
+        ratios["late_over_floor"] = out["late_fraction"] / f if f else None
+        if ticks:
+            ratios["held_over_floor"] = ratios["servo_held_fraction"] / f if f else None
+    ratios["loadavg"] = Path("/proc/loadavg").read_text().split()[:3] \
+        if Path("/proc/loadavg").exists() else None
+    return ratios
 
 
 def cmd_hs_test(args) -> int:
@@ -179,6 +204,7 @@ def cmd_hs_test(args) -> int:
         vp=args.vp, tp=args.tp, time_scale=args.time_scale, ideal=args.ideal, ps=args.ps,
         pid_file=Path(args.pid_file) if args.pid_file else None, seed=args.seed,
         watchdog_timeout=args.watchdog_timeout, record=Path(args.record) if args.record else None,
+        ps_servo=args.ps_servo,
     )
     return _hs_test(cfg, opts, args.json)
 
@@ -228,10 +254,18 @@ def cmd_bench(args) -> int:
             raise SystemExit(f"sstp: --rate = {args.rate} must be > 0")
         cfg = _with_simulation(load_experiment(args.config), dt=1.0 / args.rate,
                                duration=args.duration)
+        if args.servo_rate is not None:
+            cfg = cfg.model_copy(update={"servo": cfg.servo.model_copy(
+                update={"rate_hz": float(args.servo_rate)})})
         vp, tp = (sum(b) / 2 for b in (cfg.bounds.vp, cfg.bounds.tp))
         opts = HSTestOptions(vp=vp, tp=tp, time_scale=args.time_scale, test_id="bench-loop",
                              record=Path(args.record) if args.record else None)
-        return _hs_test(cfg, opts, args.json, bench=True)
+        floor = {}
+        if args.time_scale > 0 and not args.no_floor:  # the machine's floor, same run
+            from sstp_ros.udp_floor import measure
+
+            floor = measure(args.rate, args.duration)
+        return _hs_test(cfg, opts, args.json, bench=True, floor=floor)
     raise SystemExit(f"unknown benchmark {args.what!r}")
 
 
@@ -286,6 +320,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="loop: 1 real time, >1 slowed, 0 lock-step")
     sp.add_argument("--record", default=None,
                     help="loop: record the test to this bag directory (recorder running)")
+    sp.add_argument("--servo-rate", type=float, default=None,
+                    help="loop: the PS's servo rate [Hz] (default: config, 1000); the NS step "
+                         "1/rate * time scale must be a whole number of servo periods")
+    sp.add_argument("--no-floor", action="store_true",
+                    help="loop: skip the machine-floor UDP round trip measured first")
     sp.set_defaults(func=cmd_bench)
 
     sp = sub.add_parser("node", help="run a node process: ns, ps, recorder or supervisor")
@@ -308,6 +347,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="abort when a measurement is this late [s]")
     sp.add_argument("--record", default=None, metavar="DIR",
                     help="record every topic of the test to this bag directory")
+    sp.add_argument("--ps-servo", action="store_true",
+                    help="--ps external: that PS has a servo clock and paces a real-time test")
     sp.set_defaults(func=cmd_hs_test)
 
     sub.add_parser("record", help="record topics to a rosbag2-compatible MCAP bag "

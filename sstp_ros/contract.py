@@ -41,6 +41,11 @@ PS_GET_STATE_SERVICE = f"/{PS_NODE_NAME}/get_state"
 PS_RESET_SPECIMEN_SERVICE = f"/{PS_NODE_NAME}/reset_specimen"
 #: Node-relative form used by the PS node itself (std_srvs/Trigger).
 RESET_SPECIMEN_SERVICE = "~/reset_specimen"
+#: The PS's servo clock events (diagnostic_msgs/DiagnosticArray, one status named
+#: ``PS_SERVO_STATUS_NAME``), published when the servo's event state changes (run, slowdown,
+#: hold, lost) with its counters; recorded with every bag (docs/contract.md).
+PS_SERVO_TOPIC = f"/{PS_NODE_NAME}/servo"
+PS_SERVO_STATUS_NAME = f"{PS_NODE_NAME}: servo"
 
 # --- QoS ------------------------------------------------------------------------------------
 #: Command and measurement streams. RELIABLE: a lost sample is a lost integration step (the NS
@@ -253,6 +258,18 @@ def diagnostic_array(statuses: Sequence[DiagnosticStatus], stamp: Time) -> Diagn
 def diagnostic_values(status: DiagnosticStatus) -> dict[str, str]:
     """Key/values of a status as a dict (what consumers and tests read)."""
     return {kv.key: kv.value for kv in status.values}
+
+
+def servo_values(values: Mapping[str, str]) -> dict[str, float | int]:
+    """The ``servo_*`` figures of a PS status (``diagnostic_values``), as numbers."""
+    out: dict[str, float | int] = {}
+    for key, text in values.items():
+        if key.startswith("servo_"):
+            try:
+                out[key] = int(text)
+            except ValueError:
+                out[key] = float(text)
+    return out
 
 
 def diagnostic_level(status: DiagnosticStatus) -> int:

@@ -47,6 +47,7 @@ class HSTestOptions:
     watchdog_timeout: float = 0.1
     test_id: str = ""
     record: Path | None = None  # bag directory: every topic of the test, via the recorder node
+    ps_servo: bool = False  # an external PS with its own servo clock paces a real-time test
 
 
 def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
@@ -60,6 +61,10 @@ def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
         raise ValueError(f"watchdog_timeout = {opts.watchdog_timeout} must be > 0")
     if opts.ps not in ("emulator", "external"):
         raise ValueError(f"--ps must be 'emulator' or 'external', got {opts.ps!r}")
+    if opts.time_scale > 0 and opts.ps == "emulator":  # the PS's servo clock must fit
+        from sstp_ros.physics.servo import servo_settings
+
+        servo_settings(cfg, opts.time_scale)
 
 
 def ros_args(params: dict[str, object]) -> list[str]:
@@ -231,6 +236,21 @@ class LabClient:
         return result
 
 
+class PSServoFigures:
+    """The PS's latest ``servo_*`` figures from its /diagnostics (they count up to the last
+    step it answered, so the report of its deactivation has the test's totals)."""
+
+    def __init__(self, node) -> None:
+        self.values: dict[str, float | int] = {}
+        node.create_subscription(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, self._on_status,
+                                 c.DIAGNOSTICS_QOS)
+
+    def _on_status(self, msg) -> None:
+        for status in msg.status:
+            if status.name == c.PS_STATUS_NAME:
+                self.values.update(c.servo_values(c.diagnostic_values(status)))
+
+
 def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
     """Run one test over DDS; the NS's summary with ``ok`` and ``reason``.
 
@@ -256,18 +276,22 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             "config": str(experiment), "vp": float(opts.vp or 0.0), "tp": float(opts.tp or 0.0),
             "test_id": opts.test_id or f"hs-{os.getpid()}", "time_scale": float(opts.time_scale),
             "watchdog_timeout": float(opts.watchdog_timeout), "result_file": str(result_file),
+            # the shipped PS runs a servo clock in real time; it then paces the test
+            "ps_paced": opts.time_scale > 0 and (opts.ps == "emulator" or opts.ps_servo),
         }
         specs = [NodeSpec("ns", [*python, "ns", *ros_args(ns_params)],
                           {**env, **launcher_env("ns", opts.time_scale)},
                           ready_name="ns_integrator")]
         if opts.ps == "emulator":
-            ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed}
+            ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed,
+                         "time_scale": float(opts.time_scale)}
             specs.append(NodeSpec("ps", [*python, "ps", *ros_args(ps_params)],
                                   {**env, **launcher_env("ps", opts.time_scale)}))
         if opts.record:
             specs.append(NodeSpec("recorder", [*python, "recorder", "-o", str(opts.record)], env))
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
             client = LabClient()
+            servo = PSServoFigures(client.node)
             try:
                 client.prepare_ps()
                 if opts.record:
@@ -279,6 +303,9 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             finally:
                 if "ps" not in procs or procs["ps"].alive():  # a dead PS: no 2 s wait on it
                     client.deactivate_ps()
+                if opts.time_scale > 0:  # the deactivation's report has the final servo figures
+                    client.drain(0.2)
+                    result.update(servo.values)
                 if opts.record:
                     client.drain(DRAIN_S)
                 client.close()

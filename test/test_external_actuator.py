@@ -4,7 +4,7 @@ Two external PS nodes, each a separate process started before the test and stopp
 
 - ``LinearSpringPS`` below, written from ``docs/contract.md`` alone (rclpy and message types
   only, nothing of this project): an ideal actuator on a linear spring, r = k du;
-- the shipped template ``sstp_ros.nodes.actuator_template`` with its loopback spring.
+- the shipped ``ps`` node over its loopback spring device (``hardware:=loopback``).
 
 Both must reproduce the offline linear solution (``simulate`` with ``hs_model: linear``).
 Tolerance: 1e-9 relative. The DDS test performs the same IEEE operations as the offline one
@@ -109,8 +109,8 @@ def linear_experiment(tmp_path: Path) -> Path:
 
 ACTUATORS = {
     "in_test_spring": [sys.executable, __file__],
-    "template": [sys.executable, "-m", "sstp_ros.nodes.actuator_template", "--ros-args",
-                 "-p", f"stiffness:={K!r}"],
+    "loopback": [sys.executable, "-m", "sstp_ros.nodes.ps_node", "--ros-args",
+                 "-p", "hardware:=loopback", "-p", f"stiffness:={K!r}"],
 }
 
 
@@ -144,7 +144,7 @@ def test_external_linear_actuator_matches_offline(ros_env_vars, tmp_path, actuat
 
 @pytest.mark.ros
 @pytest.mark.parametrize("bad", ["nan", "stroke", "name"])
-def test_template_refuses_unsafe_commands_and_holds(ros_env_vars, tmp_path, bad):
+def test_loopback_refuses_unsafe_commands_and_holds(ros_env_vars, tmp_path, bad):
     import time
 
     from lifecycle_msgs.msg import Transition
@@ -154,8 +154,8 @@ def test_template_refuses_unsafe_commands_and_holds(ros_env_vars, tmp_path, bad)
     from sstp_ros.hs_test import LabClient
     from sstp_ros.processes import NodeSpec, start_node, stop_node
 
-    ps = start_node(NodeSpec("ps", ACTUATORS["template"], ros_env_vars), tmp_path)
-    client = LabClient("template_probe")
+    ps = start_node(NodeSpec("ps", ACTUATORS["loopback"], ros_env_vars), tmp_path)
+    client = LabClient("loopback_probe")
     try:
         client.prepare_ps()
         assert client.ps_state() == "active"

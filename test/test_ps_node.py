@@ -1,7 +1,7 @@
 """The PS node over DDS: lifecycle, echo, refusal/trip rules, reset, NS-lost timeout.
 
 The node runs as a separate process (``sstp_ros.processes``) with the stand-in model below
-(``model_factory:=test_ps_node:make_spring_ps``), so these tests check the ROS adapter and the
+(``hardware:=test_ps_node:make_spring_ps``), so these tests check the ROS adapter and the
 contract, not the physics. Waits are bounded; nothing asserts on timing.
 """
 
@@ -25,6 +25,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
+from sstp_ros.physics.actuator import ActuatorLimits
 from sstp_ros.processes import NodeProcess, NodeSpec, NodeStartError, pid_alive, running_nodes
 
 FACTORY = "test_ps_node:make_spring_ps"
@@ -34,7 +35,8 @@ QUIET = 0.5  # how long "nothing arrives" is watched after a refusal
 
 
 class SpringPS:
-    """Stand-in for sstp_ros.physics.emulator.EmulatedPS: ideal actuator, softening spring.
+    """Stand-in device (the ``sstp_ros.hardware`` interface): ideal actuator, softening
+    spring, its own limits.
 
     The stiffness drops from K to ALPHA*K once |u| has exceeded DU1 (so a reset is
     observable); after hold() it refuses to move until reset(), like the emulator.
@@ -42,29 +44,22 @@ class SpringPS:
 
     K, ALPHA, DU1, STROKE, V_MAX = 1e5, 0.5, 0.002, 0.05, 1.0
 
-    def __init__(self, actuator_ids: Sequence[str] = ("act1",)) -> None:
-        self.actuator_ids = list(actuator_ids)
+    def __init__(self) -> None:
+        self.limits = ActuatorLimits(self.STROKE, self.V_MAX, 1e12)
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
-        self.last = np.zeros(len(self.actuator_ids))
+        self.last = np.zeros(1)
         self.peak = 0.0
         self.held = False
 
-    def check_command(self, du_cmd: np.ndarray, dt: float) -> str | None:
-        if not np.all(np.isfinite(du_cmd)):
-            return "command not finite"
-        if np.any(np.abs(du_cmd) > self.STROKE):
-            return "outside stroke"
-        if np.any(np.abs(du_cmd - self.last) > self.V_MAX * dt):
-            return "too fast"
-        return None
-
-    def respond(self, du_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def apply(self, setpoint: np.ndarray) -> None:
         if self.held:
             raise RuntimeError("holding; reset first")
-        self.last = np.array(du_cmd)
-        self.peak = max(self.peak, float(np.max(np.abs(du_cmd))))
+        self.last = np.array(setpoint)
+        self.peak = max(self.peak, float(np.max(np.abs(setpoint))))
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]:
         k = self.K if self.peak <= self.DU1 else self.ALPHA * self.K
         return self.last.copy(), k * self.last
 
@@ -165,7 +160,7 @@ def launch_ps(ros_env_vars, tmp_path) -> Iterator[Callable[..., NodeProcess]]:
     with contextlib.ExitStack() as stack:
 
         def launch(**params: object) -> NodeProcess:
-            params.setdefault("model_factory", FACTORY)
+            params.setdefault("hardware", FACTORY)
             argv = [sys.executable, "-m", "sstp_ros.nodes.ps_node", "--ros-args"]
             for key, value in params.items():
                 argv += ["-p", f"{key}:={value}"]
@@ -239,7 +234,7 @@ def test_simultaneous_trips_and_deactivate_leave_one_clean_deactivation(ros_doma
     assert own_domain != ros_domain_id
     context = Context()
     rclpy.init(context=context, domain_id=own_domain)
-    node = PSNode(model_factory=lambda params: SpringPS(), context=context)
+    node = PSNode(hardware_factory=lambda params: SpringPS(), context=context)
     try:
         node.trigger_configure()
         errors: list[str] = []
@@ -268,7 +263,7 @@ def test_simultaneous_trips_and_deactivate_leave_one_clean_deactivation(ros_doma
             for t in threads:
                 t.join(timeout=WAIT)
             assert node._state_machine.current_state[1] == "inactive"
-            assert not node._active and node.model.held
+            assert not node._active and node.hw.held
         assert errors == []
     finally:
         node.hs_node.destroy_node()
@@ -291,7 +286,7 @@ def test_reconfigured_ps_serves_commands_again(launch_ps, client):
 
 @pytest.mark.ros
 def test_configure_fails_cleanly_on_bad_factory(launch_ps, client):
-    proc = launch_ps(model_factory="no_such_module:make")
+    proc = launch_ps(hardware="no_such_module:make")
     assert not client.transition(Transition.TRANSITION_CONFIGURE)
     assert client.state() == "unconfigured"
     client.spin_until(lambda: client.statuses("configure failed"), "configure diagnostic")
@@ -328,10 +323,10 @@ def test_commands_ignored_unless_active(launch_ps, client):
 
 BAD_COMMANDS = {
     # name: (names, position, step, expected reason text)
-    "nan": (["act1"], [float("nan")], 2, "not finite"),
-    "inf": (["act1"], [float("inf")], 2, "not finite"),
+    "nan": (["act1"], [float("nan")], 2, "non-finite"),
+    "inf": (["act1"], [float("inf")], 2, "non-finite"),
     "out_of_stroke": (["act1"], [0.5], 2, "stroke"),
-    "too_fast": (["act1"], [0.02], 2, "too fast"),
+    "too_fast": (["act1"], [0.02], 2, "rate"),
     "wrong_name": (["act9"], [0.0005], 2, "names"),
     "wrong_length": (["act1"], [0.0005, 0.0005], 2, "positions"),
     "stale_stamp": (["act1"], [0.0005], 1, "stale"),

@@ -170,3 +170,17 @@ def test_actuator_delay_is_wall_time_j1_halves_in_a_test_slowed_2x():
           .tracking["J1_delay_ms"][0] for ts in (1.0, 2.0)}
     assert j1[1.0] == pytest.approx(20.0, abs=1.0)
     assert j1[2.0] == pytest.approx(j1[1.0] / 2, abs=1.0)
+
+
+def test_offline_servo_run_with_every_target_late_uses_them_and_stays_on_the_ideal():
+    """N = 1 and a 2-tick round trip: every target arrives after its time. Each must still
+    enter the prediction (extrapolating only from its own predictions, the path drifted off
+    and tripped the stroke in a real-time test)."""
+    from sstp_ros.physics.simulate import simulate, simulate_servo
+
+    cfg = load_experiment()
+    ideal = simulate(cfg, 0.607, 2.43, "hs").responses
+    res, counters = simulate_servo(cfg, 0.607, 2.43, ideal=True, latency_ticks=2)
+    assert counters["servo_late_targets"] > 0.5 * res.steps
+    for key, value in ideal.items():
+        assert abs(res.responses[key][0] / value[0] - 1) < 1e-3, key

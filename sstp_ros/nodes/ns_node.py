@@ -27,7 +27,9 @@ target vs measured displacement. ``SSTP_RT_CPU`` / ``SSTP_RT_FIFO`` (see
 Parameters: ``config`` (experiment YAML, "" = default), ``vp``, ``tp``, ``test_id``,
 ``time_scale``, ``watchdog_timeout`` [s], ``match_timeout`` [s] (wait for the PS endpoints and
 its first answer),
-``result_file`` (JSON written atomically at the end, "" = none), ``diagnostics_period`` [s].
+``result_file`` (JSON written atomically at the end, "" = none), ``diagnostics_period`` [s],
+``ps_paced`` (real time: the PS's servo clock paces the test; each command leaves as soon as
+the previous step is answered, see docs/contract.md).
 Services: ``~/start``, ``~/abort`` (std_srvs/Trigger). Status on /diagnostics; each test it
 starts on /hs/experiment (``contract.experiment_text``).
 """
@@ -89,8 +91,12 @@ def _ms_percentiles(values_ns: np.ndarray) -> tuple[float | None, float | None, 
 class _Run:
     """Bookkeeping of one test (stepped by one thread at a time; read by diagnostics)."""
 
-    def __init__(self, test_id: str, vp, tp, time_scale: float, cfg: ExperimentConfig) -> None:
+    def __init__(self, test_id: str, vp, tp, time_scale: float, cfg: ExperimentConfig,
+                 ps_paced: bool = False) -> None:
         self.test_id, self.vp, self.tp, self.time_scale = test_id, vp, tp, time_scale
+        # the PS's servo clock paces the test: send at once, late = a period behind schedule
+        self.ps_paced = ps_paced and time_scale > 0
+        self.servo: dict[str, object] = {}  # the PS's servo counters, from its /diagnostics
         self.dt_ns = check_test_inputs(cfg, vp, tp)
         self.ns = build_substructure(cfg, vp, tp)
         self.ids = [e.name for e in cfg.specimen]
@@ -130,12 +136,14 @@ class _Run:
         self.latency_ns[i] = t_arrival - self.t_send
         if i == 0:  # the real-time clock starts once the PS has warmed up (module doc)
             self.t0 = t_arrival - self.period_ns
-        elif self.period_ns and t_arrival > self.t0 + (i + 1) * self.period_ns:
+        elif self.period_ns and t_arrival > self.t0 + (i + 1 + self.ps_paced) * self.period_ns:
             self.late += 1
             if self.marker is not None:
                 self.marker.write(f"sstp late step {i + 1} send {self.t_send} "
                                   f"arrival {t_arrival} deadline "
                                   f"{self.t0 + (i + 1) * self.period_ns}\n")
+            if self.ps_paced:  # the servo slowed the test down: the schedule follows it
+                self.t0 = t_arrival - (i + 1) * self.period_ns
         self.comp.observe(self.buf.position, du)
         self.tracking.update(self.target, du)
         self.tracker.update(du, r)
@@ -158,7 +166,7 @@ class _Run:
             "step": k, "steps": self.ns.n_steps, "late_steps": self.late,
             "late_fraction": self.late / k if k else 0.0,
             "steps_per_s": k / wall if wall > 0 else 0.0, "wall_s": wall,
-            "compensation": self.comp.method,
+            "compensation": self.comp.method, "ps_paced": self.ps_paced, **self.servo,
         }
         if self.state == "running":  # progress only: percentiles hold the GIL ~1 ms mid-test
             return out
@@ -197,7 +205,7 @@ class NSNode(Node):
         for name, default in (
             ("config", ""), ("vp", 0.0), ("tp", 0.0), ("test_id", ""), ("time_scale", 0.0),
             ("watchdog_timeout", 0.1), ("match_timeout", 10.0), ("result_file", ""),
-            ("diagnostics_period", 0.5),
+            ("diagnostics_period", 0.5), ("ps_paced", False),
         ):
             self.declare_parameter(name, default)
         # the HS data path lives on its own small node (no parameter services, one
@@ -260,7 +268,7 @@ class NSNode(Node):
         except Exception as exc:  # integrator bug or bad data: abort, never hang
             self._stop(f"NS error: {exc!r}")
             return
-        if run.period_ns:
+        if run.period_ns and not run.ps_paced:
             # absolute deadline of this command; sleep, then busy-wait the last SPIN_NS
             deadline = run.t0 + run.step * run.period_ns
             wait = deadline - time.monotonic_ns()
@@ -274,6 +282,8 @@ class NSNode(Node):
             run.jitter_ns[run.step] = run.t_send - deadline
         else:
             self._send(run)
+            if run.ps_paced:
+                run.jitter_ns[run.step] = run.t_send - (run.t0 + run.step * run.period_ns)
 
     def _send(self, run: _Run) -> None:
         self._pending_ns = (run.step + 1) * run.dt_ns
@@ -301,9 +311,14 @@ class NSNode(Node):
         if self._run is None or self._run.state != "running":
             return
         for status in msg.status:
-            if status.name == c.PS_STATUS_NAME and c.diagnostic_level(status) == c.ERROR:
-                reason = c.diagnostic_values(status).get("reason") or status.message
-                self._stop(f"PS tripped: {reason}")
+            if status.name != c.PS_STATUS_NAME:
+                continue
+            values = c.diagnostic_values(status)
+            if c.diagnostic_level(status) == c.ERROR:
+                self._stop(f"PS tripped: {values.get('reason') or status.message}")
+            servo = c.servo_values(values)
+            if servo:
+                self._run.servo = servo
 
     def _stop(self, reason: str) -> None:
         if not self._stop_reason:
@@ -327,7 +342,7 @@ class NSNode(Node):
             if time_scale < 0:
                 raise ValueError(f"time_scale = {time_scale} must be >= 0")
             run = _Run(str(p("test_id").value), float(p("vp").value), float(p("tp").value),
-                       time_scale, cfg)
+                       time_scale, cfg, bool(p("ps_paced").value))
         except Exception as exc:  # bad parameters/config: refuse, stay idle, say why
             response.success, response.message = False, f"start refused: {exc}"
             self.get_logger().error(response.message)

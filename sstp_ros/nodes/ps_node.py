@@ -1,31 +1,40 @@
-"""PS node: a managed (lifecycle) node ``ps`` that puts an actuator model on the HS contract.
+"""PS node: the one managed (lifecycle) node ``ps`` that puts any actuator device on the HS
+contract.
 
-A thin adapter: the physics (or a real actuator driver) is a ROS-free :class:`PSModel`; this
-node only enforces the contract (``sstp_ros.contract``, ``docs/contract.md``):
+The device is a small hardware interface (``sstp_ros.hardware``: apply a set-point, read the
+transducers, hold, optionally reset), chosen by the ``hardware`` parameter: the emulator, the
+loopback spring, or a lab's own driver (``"module:callable"``, docs/real_actuator.md). This
+node owns the whole contract (``sstp_ros.contract``, ``docs/contract.md``), once for all:
 
 - only ACTIVE applies commands; every applied command is answered by exactly one measurement
   with the command's stamp;
 - a refused command (NaN/inf, out of stroke or velocity, wrong names or length, stale, or a
-  model fault) is neither applied nor echoed: the node holds, deactivates (ACTIVE -> INACTIVE)
-  and reports the reason on /diagnostics;
-- deactivate, cleanup, shutdown and error all hold the actuator (the lab's safe state);
-- if commands stop mid-test for longer than ``ns_timeout`` (NS lost) it holds and reports.
+  device fault) is neither applied nor answered: the node holds at once, deactivates
+  (ACTIVE -> INACTIVE) and reports the reason on /diagnostics;
+- deactivate, cleanup, shutdown and error all hold the device (the lab's safe state);
+- NS lost (no command for ``ns_timeout`` mid-test): hold and report.
 
-Parameters: ``config`` (experiment YAML, "" = the default), ``ideal`` (no lag/noise), ``seed``,
-``model_factory`` ("module:callable" taking :class:`PSModelParams`), ``ns_timeout`` [s],
-``max_command_age`` [s] (DDS source-to-receive age; needs synced clocks across hosts),
-``diagnostics_period`` [s]. Values of 0 disable the timeout, the age check and the periodic
-report.
+Two ways to drive the device. Lock-step (``time_scale`` 0): one ``apply`` per command, then
+``read`` answers it (pseudo-dynamic; bit for bit the offline HS). Real time (``time_scale`` >
+0): a servo thread ticks at the experiment's ``servo.rate_hz`` (pinned/FIFO as the process)
+and runs :class:`sstp_ros.physics.servo.ServoLoop`: the servo clock turns the NS targets into
+one set-point per tick (predictor-corrector, slow-down, hold; its hard timeout is the NS-lost
+rule), checks every set-point and answers each step when its time is reached. Its events go
+to ``/ps/servo``; its counters to /diagnostics.
+
+Parameters: ``config`` (experiment YAML, "" = the default: actuator ids, limits, dt, servo),
+``hardware`` ("emulator"), ``ideal`` and ``seed`` (emulator), ``stiffness`` (loopback
+[N/m]), ``time_scale``, ``ns_timeout`` [s], ``max_command_age`` [s] (DDS source-to-receive
+age; needs synced clocks across hosts), ``diagnostics_period`` [s]. 0 disables the last three.
 """
 
 from __future__ import annotations
 
-import importlib
 import sys
+import threading
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
-from typing import Protocol
+from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 import rclpy
@@ -33,86 +42,43 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
+from sstp_ros.hardware import HardwareFactory, HardwareParams, load_hardware_factory
 from sstp_ros.nodes import runtime
 from sstp_ros.nodes.lifecycle_guard import LifecycleGuard
+from sstp_ros.physics.actuator import ActuatorLimits
+from sstp_ros.physics.servo import ServoClock, ServoLoop, ServoState, servo_settings
 
 SUCCESS = TransitionCallbackReturn.SUCCESS
 FAILURE = TransitionCallbackReturn.FAILURE
 
 
-class PSModel(Protocol):
-    """What the node needs from a PS (emulator or real actuator driver); one test, m actuators."""
-
-    actuator_ids: list[str]
-
-    def reset(self, seed: int | None = None) -> None:
-        """Virgin specimen, actuator home; `seed` re-seeds emulated noise (hardware ignores it)."""
-
-    def check_command(self, du_cmd: np.ndarray, dt: float) -> str | None: ...
-
-    def respond(self, du_cmd: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
-
-    def hold(self) -> None: ...
-
-
-@dataclass(frozen=True)
-class PSModelParams:
-    """The ROS parameters a model factory gets at configure time."""
-
-    config: str
-    ideal: bool
-    seed: int
-
-
-ModelFactory = Callable[[PSModelParams], PSModel]
-
-DEFAULT_MODEL_FACTORY = "sstp_ros.nodes.ps_node:emulator_factory"
-
-
-def emulator_factory(params: PSModelParams) -> PSModel:
-    """The shipped emulator (degrading Bouc-Wen specimen + actuator) from an experiment YAML."""
-    from sstp_ros.config import load_experiment
-    from sstp_ros.physics.emulator import EmulatedPS
-
-    cfg = load_experiment(params.config or None)
-    return EmulatedPS.from_config(cfg, ideal=params.ideal, seed=params.seed)
-
-
-def load_factory(spec: str) -> ModelFactory:
-    """Resolve ``"package.module:attr.attr"`` to a callable (how a process is told its model)."""
-    module_name, sep, attr = spec.partition(":")
-    if not sep or not module_name or not attr:
-        raise ValueError(f"model_factory {spec!r} is not of the form 'module:callable'")
-    obj = importlib.import_module(module_name)
-    for part in attr.split("."):
-        obj = getattr(obj, part)
-    if not callable(obj):
-        raise TypeError(f"model_factory {spec!r} is not callable")
-    return obj
-
-
 class PSNode(LifecycleNode):
-    """The ``ps`` lifecycle node; ``model_factory`` overrides the ``model_factory`` parameter."""
+    """The ``ps`` lifecycle node; ``hardware_factory`` overrides the ``hardware`` parameter."""
 
-    def __init__(self, *, model_factory: ModelFactory | None = None, **kwargs) -> None:
+    def __init__(self, *, hardware_factory: HardwareFactory | None = None, **kwargs) -> None:
         super().__init__(c.PS_NODE_NAME, **kwargs)
         self._lifecycle = LifecycleGuard(self)  # one transition at a time; wrong ones refused
-        self._factory_override = model_factory
-        self.declare_parameter("config", "")
-        self.declare_parameter("ideal", False)
-        self.declare_parameter("seed", 0)
-        self.declare_parameter("model_factory", DEFAULT_MODEL_FACTORY)
-        self.declare_parameter("ns_timeout", 2.0)
-        self.declare_parameter("max_command_age", 1.0)
-        self.declare_parameter("diagnostics_period", 1.0)
+        self._factory_override = hardware_factory
+        for name, default in (("config", ""), ("hardware", "emulator"), ("ideal", False),
+                              ("seed", 0), ("stiffness", 4e5), ("time_scale", 0.0),
+                              ("ns_timeout", 2.0), ("max_command_age", 1.0),
+                              ("diagnostics_period", 1.0)):
+            self.declare_parameter(name, default)
 
-        self.model: PSModel | None = None
-        self._model_params: PSModelParams | None = None  # what the model was built/reset with
+        self.hw = None
+        self._params: HardwareParams | None = None  # what the device was built/reset with
+        self._limits: ActuatorLimits | None = None
+        self._servo = None  # ServoSettings in real time, None in lock-step
+        self._loop: ServoLoop | None = None
+        self._servo_thread: threading.Thread | None = None
+        self._servo_counters: dict[str, float] = {}
+        self._hw_lock = threading.Lock()  # a hold never interleaves with a tick's apply
         self._active = False
         self._state_label = "unconfigured"
         self._ids: list[str] = []
         self._m = 0
         self._last_ns = 0  # stamp of the last applied command in this activation
+        self._last_target = np.zeros(0)
         self._last_wall_ns = 0  # monotonic time it arrived; 0 = no test running
         self._applied = 0
         self._refused = 0
@@ -120,12 +86,10 @@ class PSNode(LifecycleNode):
         self._ns_timeout_ns = 0
         self._max_age_ns = 0
         self._buf: c.JointStateBuffer | None = None
-        self._sub = None
-        self._pub = None
-        self._watchdog = None
-        # the HS data path (command in, measurement out) lives on its own small node, spun by
-        # its own executor thread (see main): a command wakes a wait set of one subscription,
-        # not this node's lifecycle/parameter services and timers
+        self._sub = self._pub = self._watchdog = self._reset_srv = None
+        # the HS data path (command in, measurement out) lives on its own small node, served
+        # by its own thread (runtime.DataPath): a command wakes a wait set of one
+        # subscription, not this node's lifecycle/parameter services and timers
         self.hs_node = rclpy.create_node(f"{c.PS_NODE_NAME}_hs", context=self.context,
                                          start_parameter_services=False)
         self._commander_gid: bytes | None = None  # the sole /hs/command publisher seen
@@ -133,7 +97,9 @@ class PSNode(LifecycleNode):
         self._diag_pub = self.create_publisher(
             c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, c.DIAGNOSTICS_QOS
         )
-        self.create_service(Trigger, c.RESET_SPECIMEN_SERVICE, self._on_reset)
+        self._servo_pub = self.create_publisher(
+            c.DiagnosticArray, c.PS_SERVO_TOPIC, c.DIAGNOSTICS_QOS
+        )
         period = float(self.get_parameter("diagnostics_period").value)
         if period > 0:
             self.create_timer(period, self._periodic_report)
@@ -147,35 +113,49 @@ class PSNode(LifecycleNode):
 
     # --- lifecycle --------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Build the model from parameters; a bad config fails the transition, not the node."""
+        """Build the device; a bad config or a missing device fails the transition."""
+        from sstp_ros.config import load_experiment
+
         p = self.get_parameter
-        params = PSModelParams(
-            config=str(p("config").value), ideal=bool(p("ideal").value), seed=int(p("seed").value)
-        )
         try:
-            factory = self._factory_override or load_factory(str(p("model_factory").value))
-            model = factory(params)
-            ids = list(model.actuator_ids)
-        except Exception as exc:  # any config/model error: stay UNCONFIGURED and say why
+            cfg = load_experiment(str(p("config").value) or None)
+            time_scale = float(p("time_scale").value)
+            ns_timeout = float(p("ns_timeout").value)
+            servo = servo_settings(cfg, time_scale, ns_timeout) if time_scale > 0 else None
+            params = HardwareParams(
+                experiment=cfg, ideal=bool(p("ideal").value), seed=int(p("seed").value),
+                tick=servo.wall_period if servo else cfg.simulation.dt,
+                stiffness=float(p("stiffness").value))
+            factory = self._factory_override or load_hardware_factory(str(p("hardware").value))
+            hw = factory(params)
+        except Exception as exc:  # any config/device error: stay UNCONFIGURED and say why
             self._set_state("unconfigured", f"configure failed: {exc}")
             self.get_logger().error(f"configure failed: {exc}")
             self.report(c.ERROR, f"configure failed: {exc}")
             return FAILURE
-        self.model, self._ids, self._m = model, ids, len(ids)
-        self._model_params = params
-        self._ns_timeout_ns = round(float(p("ns_timeout").value) * c.NS_PER_S)
+        act = cfg.actuator
+        # a device may know its own limits (a real actuator's stroke); else the config's
+        self._limits = getattr(hw, "limits", None) or ActuatorLimits(act.stroke, act.velocity,
+                                                                       act.force)
+        self.hw, self._params, self._servo = hw, params, servo
+        self._ids = [e.name for e in cfg.specimen]
+        self._m = len(self._ids)
+        self._ns_timeout_ns = round(ns_timeout * c.NS_PER_S)
         self._max_age_ns = round(float(p("max_command_age").value) * c.NS_PER_S)
-        self._buf = c.JointStateBuffer(ids, effort=True)
+        self._buf = c.JointStateBuffer(self._ids, effort=True)
         self._pub = self.hs_node.create_publisher(
             c.MEASUREMENT_TYPE, c.MEASUREMENT_TOPIC, c.HS_PUBLISHER_QOS
         )
         self._sub = self.hs_node.create_subscription(
             c.COMMAND_TYPE, c.COMMAND_TOPIC, self._on_command, c.HS_QOS
         )
-        if self._ns_timeout_ns > 0:
+        if self._ns_timeout_ns > 0:  # lock-step NS-lost, and the second-commander check
             self._watchdog = self.create_timer(
                 min(0.25, self._ns_timeout_ns / c.NS_PER_S / 4), self._check_ns_alive
             )
+        if callable(getattr(hw, "reset", None)):  # offered only when the device can reset
+            self._reset_srv = self.create_service(Trigger, c.RESET_SPECIMEN_SERVICE,
+                                                  self._on_reset)
         self._set_state("inactive", "configured")
         return SUCCESS
 
@@ -183,9 +163,12 @@ class PSNode(LifecycleNode):
         """Start applying commands; stamps restart, so a new test may begin at step 1."""
         self._last_ns = 0
         self._last_wall_ns = 0
+        self._last_target = np.array(self.hw.read()[0], dtype=float).reshape(self._m)
         self._commander_gid = None
         self._second_commander()  # learns the commander (its GID) if it is the only one
         runtime.pause_gc()
+        if self._servo is not None:
+            self._start_servo()
         self._active = True
         self._set_state("active", "activated")
         return SUCCESS
@@ -213,9 +196,10 @@ class PSNode(LifecycleNode):
         self._set_state("unconfigured", "error processing")
         return SUCCESS
 
-    # --- the real-time path -----------------------------------------------------------------
+    # --- the command path (data-path thread) -------------------------------------------------
     def _on_command(self, msg: c.JointState, info: dict) -> None:
-        """Answer one command with one measurement; refuse (and trip) anything unsafe."""
+        """Check one command; lock-step: apply and answer it; real time: hand it to the servo
+        clock. Anything unsafe is refused and trips."""
         if not self._active:
             return
         stamp = msg.header.stamp
@@ -231,26 +215,104 @@ class PSNode(LifecycleNode):
             if age > self._max_age_ns:
                 return self._trip(f"stale command: delivered {age * 1e-9:.3f} s after sending")
         du = np.frombuffer(msg.position, dtype=np.float64)
-        model = self.model
-        try:
-            reason = model.check_command(du, (ns - self._last_ns) * 1e-9)
+        reason = self._limits.check_command(du, self._last_target, (ns - self._last_ns) * 1e-9)
+        if reason is not None:
+            return self._trip(f"refused command: {reason}")
+        if self._loop is not None:
+            if not self._loop.clock.push(du, stamp):
+                return  # the servo timed out (NS lost): holding, commands ignored
+        else:
+            try:
+                self.hw.apply(du)
+                disp, force = self.hw.read()
+            except Exception as exc:  # a device fault (e.g. force limit) is a trip too
+                return self._trip(f"actuator fault: {exc}")
+            reason = self._limits.check_force(force)
             if reason is not None:
-                return self._trip(f"refused command: {reason}")
-            disp, force = model.respond(du)
-        except Exception as exc:  # a model/driver fault (e.g. force limit) is a trip too
-            return self._trip(f"actuator fault: {exc}")
+                return self._trip(f"actuator fault: {reason}")
+            self._answer(stamp, disp, force)
+        self._last_ns = ns
+        self._last_target = du
+        self._last_wall_ns = time.monotonic_ns()
+        self._applied += 1
+
+    def _answer(self, stamp, disp: np.ndarray, force: np.ndarray) -> None:
         buf = self._buf
         buf.position[:] = disp
         buf.effort[:] = force
         buf.set_stamp(stamp)
         self._pub.publish(buf.msg)
-        self._last_ns = ns
-        self._last_wall_ns = time.monotonic_ns()
-        self._applied += 1
 
+    # --- the servo thread (real time) --------------------------------------------------------
+    def _start_servo(self) -> None:
+        clock = ServoClock(self._servo, self._last_target)
+        self._loop = ServoLoop(clock, self.hw, self._limits)
+        self._servo_counters = clock.counters()
+        self._servo_thread = threading.Thread(target=self._servo_run, args=(self._loop,),
+                                              name="ps-servo", daemon=True)
+        self._servo_thread.start()
+
+    def _servo_run(self, loop: ServoLoop) -> None:
+        """The servo thread: any error in it trips (holds) rather than leave a silent PS."""
+        try:
+            self._servo_ticks(loop)
+        except Exception as exc:
+            self._trip(f"servo fault: {exc!r}")
+            raise
+
+    def _servo_ticks(self, loop: ServoLoop) -> None:
+        """Tick at the servo rate on absolute deadlines (no drift). A tick that starts more
+        than a period late is counted (``servo_overruns``) and the schedule re-anchored: the
+        emulated plant advances by the nominal period per tick, whatever the wall clock did."""
+        clock = loop.clock
+        period_ns = round(self._servo.wall_period * c.NS_PER_S)
+        next_ns = time.monotonic_ns()
+        overruns, event = 0, "hold"  # at rest until the first target
+        while self._loop is loop:
+            next_ns += period_ns
+            now = time.monotonic_ns()
+            if now < next_ns:
+                time.sleep((next_ns - now) * 1e-9)
+            elif now > next_ns + period_ns:
+                overruns += 1
+                next_ns = now
+            with self._hw_lock:
+                if self._loop is not loop:
+                    return
+                try:
+                    answers = loop.tick()
+                except Exception as exc:  # a device fault or the force limit: trip
+                    fault = f"actuator fault: {exc}"
+                else:
+                    fault = ""
+            if fault:
+                self._trip(fault)
+                return
+            for stamp, disp, force in answers:
+                self._answer(stamp, disp, force)
+            if answers:  # up to the last answer: the idle tail after a test is not counted
+                self._servo_counters = {**clock.counters(), "servo_overruns": overruns}
+            if clock.timed_out and clock.state == ServoState.HOLD:
+                self._servo_event("lost", clock)
+                self._ns_lost(f"no command for {self._servo.timeout:g} s (NS lost): "
+                              "the servo decelerated and holds")
+                return
+            now_event = {ServoState.SLOWDOWN: "slowdown", ServoState.HOLD: "hold"}.get(
+                clock.state, "run")
+            if now_event != event:
+                event = now_event
+                self._servo_event(event, clock)
+
+    def _servo_event(self, event: str, clock: ServoClock) -> None:
+        values = {"event": event, "servo_time_s": clock.time, **clock.counters()}
+        status = c.diagnostic_status(c.PS_SERVO_STATUS_NAME, c.OK, event, values,
+                                     hardware_id=",".join(self._ids))
+        self._servo_pub.publish(c.diagnostic_array([status], self.get_clock().now().to_msg()))
+
+    # --- trips, NS lost, second commander ---------------------------------------------------
     def _trip(self, reason: str) -> None:
         """Hold at once, leave ACTIVE and say why (logged and on /diagnostics); from any
-        thread (the data path or a timer), any number of times: one deactivation."""
+        thread (the data path, the servo or a timer), any number of times: one deactivation."""
         self._refused += 1
         self._reason = reason
         self._safe_state()
@@ -258,22 +320,23 @@ class PSNode(LifecycleNode):
         self._lifecycle.deactivate_if_active()
         self.report(c.ERROR, f"tripped: {reason}")
 
-    def _check_ns_alive(self) -> None:
-        """NS lost: commands stopped mid-test. Hold and report once; the node stays up.
+    def _ns_lost(self, reason: str) -> None:
+        """Hold and report once; the node stays ACTIVE but ignores commands."""
+        self._last_wall_ns = 0
+        self._active = False
+        self._reason = reason
+        self._hold()
+        self.get_logger().warning(f"holding: {reason}")
+        self.report(c.WARN, f"holding: {reason}")
 
-        Also refuses a second commander: more than one publisher on /hs/command while ACTIVE
-        trips the PS, naming the publisher(s) that are not the one it first saw.
-        """
+    def _check_ns_alive(self) -> None:
+        """Lock-step NS lost (the servo clock has its own hard timeout); and a second
+        commander: more than one publisher on /hs/command while ACTIVE trips the PS."""
         if not self._active or self._second_commander() or not self._last_wall_ns:
             return
         silent_ns = time.monotonic_ns() - self._last_wall_ns
-        if silent_ns > self._ns_timeout_ns:
-            self._last_wall_ns = 0
-            self._active = False
-            self._reason = f"no command for {silent_ns * 1e-9:.2f} s (NS lost)"
-            self.model.hold()
-            self.get_logger().warning(f"holding: {self._reason}")
-            self.report(c.WARN, f"holding: {self._reason}")
+        if self._servo is None and silent_ns > self._ns_timeout_ns:
+            self._ns_lost(f"no command for {silent_ns * 1e-9:.2f} s (NS lost)")
 
     def _second_commander(self) -> bool:
         """Trip when /hs/command has more than one publisher (graph query, GIDs)."""
@@ -293,39 +356,46 @@ class PSNode(LifecycleNode):
 
     # --- services and helpers ---------------------------------------------------------------
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        """Virgin specimen; refused while ACTIVE (a reset must never move a loaded actuator)."""
-        if self.model is None:
+        """New specimen; refused while ACTIVE (a reset must never move a loaded actuator)."""
+        if self.hw is None:
             response.success, response.message = False, "not configured"
         elif self._state_label == "active":
             response.success, response.message = False, "refused while active; deactivate first"
         else:
             # the current `seed` parameter: a supervisor seeds every test's noise this way
             seed = int(self.get_parameter("seed").value)
-            self.model.reset(seed=seed)
-            self._model_params = replace(self._model_params, seed=seed)
+            self.hw.reset(seed)
+            self._params = replace(self._params, seed=seed)
             self._reason = ""
             self._applied = 0
             response.success, response.message = True, "specimen reset"
             self.report(c.OK, "specimen reset")
         return response
 
+    def _hold(self) -> None:
+        """Stop the servo thread's ticks (after the one in progress) and hold the device."""
+        with self._hw_lock:
+            self._loop = None
+            if self.hw is not None:
+                self.hw.hold()
+
     def _safe_state(self) -> None:
         self._active = False
         self._last_wall_ns = 0
+        self._hold()
         runtime.resume_gc()
-        if self.model is not None:
-            self.model.hold()
 
     def _teardown(self) -> None:
         for entity, destroy in (
             (self._sub, self.hs_node.destroy_subscription),
             (self._pub, self.hs_node.destroy_publisher),
             (self._watchdog, self.destroy_timer),
+            (self._reset_srv, self.destroy_service),
         ):
             if entity is not None:
                 destroy(entity)
-        self._sub = self._pub = self._watchdog = None
-        self.model = self._model_params = None
+        self._sub = self._pub = self._watchdog = self._reset_srv = None
+        self.hw = self._params = self._servo = None
         self._buf = None
 
     def _set_state(self, label: str, message: str) -> None:
@@ -333,8 +403,9 @@ class PSNode(LifecycleNode):
         self.report(c.OK if label in ("inactive", "active") else c.WARN, message)
 
     def report(self, level: int, message: str) -> None:
-        """Publish one status on /diagnostics (state, counters, last stamp, last reason, and
-        the model's ``seed`` and ``ideal``: a bag of the test then says how to rebuild it)."""
+        """Publish one status on /diagnostics: state, counters, last stamp, last reason, the
+        emulator's ``seed`` and ``ideal`` (a bag of the test then says how to rebuild it) and,
+        in real time, the servo counters (up to the last answered step)."""
         values: dict[str, object] = {
             "state": self._state_label,
             "applied": self._applied,
@@ -342,8 +413,11 @@ class PSNode(LifecycleNode):
             "last_stamp_ns": self._last_ns,
             "reason": self._reason,
         }
-        if self._model_params is not None:
-            values.update(seed=self._model_params.seed, ideal=self._model_params.ideal)
+        if self._params is not None:
+            values.update(seed=self._params.seed, ideal=self._params.ideal,
+                          hardware=str(self.get_parameter("hardware").value))
+        if self._servo is not None:
+            values.update(self._servo_counters)
         status = c.diagnostic_status(c.PS_STATUS_NAME, level, message, values,
                                      hardware_id=",".join(self._ids))
         self._diag_pub.publish(c.diagnostic_array([status], self.get_clock().now().to_msg()))

@@ -19,7 +19,8 @@ event-driven predictor-corrector of the real-time hybrid-simulation literature:
   over the same time (smooth resume).
 - a target that arrives after the servo clock has reached its time (the NS was late) is
   answered at once with the transducer reading taken at that time (the actuator was there,
-  on the predicted path), and the path goes on, C0, from where the actuator is. A stall
+  on the predicted path); the prediction then includes it, plus the offset to where the
+  actuator is, ramped out over one NS step (C0; Schellenberg's linear ramp). A stall
   longer than the slow-down horizon stops the clock: the test then runs behind the wall
   clock (event-driven), and the actuator never jumps or reverses.
 - a **hard timeout** (no target for ``timeout`` of wall time, the NS-lost rule): decelerate
@@ -140,7 +141,7 @@ class ServoClock:
         self._n = 0  # targets taken in
         self._reached = 0  # last step time the clock reached
         self._ahead: object = None  # tag of the taken target not reached yet
-        self._path: tuple[list[float], list[np.ndarray]] = ([0.0], [p0])
+        self._path: tuple = ([0.0], [p0], None, 0.0, 0.0)  # nodes, offset ramp (see _path_at)
         self._silent = 0  # ticks since the last target was taken in
         self.timed_out = False
         self.state = ServoState.HOLD
@@ -164,7 +165,26 @@ class ServoClock:
         nodes = (behind[len(behind) - keep:] if keep else []) + [(self.time, self.setpoint)]
         if ahead:
             nodes.append(self._targets[-1])
-        self._path = ([t for t, _ in nodes], [d for _, d in nodes])
+        self._set_path(nodes)
+
+    def _rebuild_late(self) -> None:
+        """After a late target: predict from the targets (the late one included, so its
+        information is used), plus the offset to the set-point now, ramped to zero over one
+        NS step (C0; Schellenberg's linear ramp)."""
+        self._set_path(list(self._targets)[-(self.s.order + 1):])
+        xs, ys, _, _, _ = self._path
+        offset = self.setpoint - lagrange(xs, ys, self.time)
+        self._path = (xs, ys, offset, self.time, self.time + self.dt)
+
+    def _set_path(self, nodes: list[tuple[float, np.ndarray]]) -> None:
+        self._path = ([t for t, _ in nodes], [d for _, d in nodes], None, 0.0, 0.0)
+
+    def _path_at(self, x: float) -> np.ndarray:
+        xs, ys, offset, x0, x1 = self._path
+        value = lagrange(xs, ys, x)
+        if offset is not None and x < x1:
+            value = value + offset * ((x1 - x) / (x1 - x0))
+        return value
 
     def _take_pending(self, answers: list[tuple[object, int]]) -> None:
         """Take in arrived targets. One whose time the clock has already reached (it came
@@ -178,7 +198,7 @@ class ServoClock:
             if self._n <= self._reached:
                 self.late_targets += 1
                 answers.append((tag, self._n))
-                self._rebuild(ahead=False)
+                self._rebuild_late()
             else:
                 self._ahead = tag
                 self._rebuild(ahead=True)
@@ -213,7 +233,7 @@ class ServoClock:
             if ahead:  # land on a known target's time: the correction ends on the target
                 x = grid
             self._reached = reached = self._reached + 1
-        new = lagrange(*self._path, x)
+        new = self._path_at(x)
         limited = np.clip(np.clip(new, -s.stroke, s.stroke),
                           self.setpoint - self._vstep, self.setpoint + self._vstep)
         if self._n:

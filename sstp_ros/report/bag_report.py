@@ -78,6 +78,21 @@ def analyse(rec: RecordedTest) -> dict:
     }
 
 
+def servo_summary(bag_dir: Path) -> dict:
+    """The PS's servo clock in a real-time test: its last ``servo_*`` figures on /diagnostics
+    and how often it entered each event on /ps/servo (docs/contract.md); {} in lock-step."""
+    figures: dict[str, float | int] = {}
+    events: dict[str, int] = {}
+    for topic, _log, _pub, msg in bag.read_decoded(
+            bag_dir, topics=[c.DIAGNOSTICS_TOPIC, c.PS_SERVO_TOPIC]):
+        for status in msg.status:
+            if topic == c.PS_SERVO_TOPIC and status.name == c.PS_SERVO_STATUS_NAME:
+                events[status.message] = events.get(status.message, 0) + 1
+            elif status.name == c.PS_STATUS_NAME:
+                figures.update(c.servo_values(c.diagnostic_values(status)))
+    return {"servo": {**figures, "events": events}} if figures or events else {}
+
+
 def test_figure(rec: RecordedTest, title: str, path: Path) -> Path:
     """Hysteresis loop, energy history and command vs measured displacement of one test."""
     fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(16, 4))
@@ -108,7 +123,7 @@ def report(path: Path, out: Path | None = None) -> dict:
     results = []
     for test_id, bag_dir, live in tests:
         rec = load_recorded_test(bag_dir)
-        entry = {"id": test_id, "bag": str(bag_dir), **analyse(rec)}
+        entry = {"id": test_id, "bag": str(bag_dir), **analyse(rec), **servo_summary(bag_dir)}
         if live is not None:
             entry["vp"], entry["tp"] = live["vp"], live["tp"]
             entry["live"] = live["hs"]

@@ -62,7 +62,7 @@ def test_two_hs_tests_on_two_domains_at_once_equal_running_alone(ros_env_vars, r
 
 def _launch_spring_ps(env: dict, tmp_path):
     argv = [sys.executable, "-m", "sstp_ros.nodes.ps_node", "--ros-args",
-            "-p", f"model_factory:={FACTORY}"]
+            "-p", f"hardware:={FACTORY}"]
     return running_nodes([NodeSpec("ps", argv, env)], pid_file=tmp_path / "pids.json",
                          log_dir=tmp_path)
 
