@@ -62,11 +62,14 @@ def test_real_time_test_through_a_stopped_ns_predicts_holds_and_matches_lockstep
 
 @pytest.mark.ros
 def test_a_20ms_actuator_is_wall_time_j1_halves_in_a_test_slowed_2x(ros_env_vars, tmp_path):
+    """No compensation: J1 (the tracking delay, simulated time) is the actuator's 20 ms in
+    real time and half of it in a test slowed 2x (N = 5, then 10 servo ticks per step)."""
     from sstp_ros.config import PACKAGE_CONFIG_DIR
 
     data = yaml.safe_load((PACKAGE_CONFIG_DIR / "actuator_delay20.yaml").read_text())
     data["compensation"]["method"] = "none"
-    data["simulation"]["duration"] = 3.0
+    data["simulation"]["duration"] = 5.0  # 3 s: the correlation peak is a step off
+    data["simulation"]["dt"] = 0.005  # NS 200 Hz, servo 1 kHz: the loop keeps real time
     config = tmp_path / "delay20.yaml"
     config.write_text(yaml.safe_dump(data))
     j1 = {}
@@ -76,8 +79,8 @@ def test_a_20ms_actuator_is_wall_time_j1_halves_in_a_test_slowed_2x(ros_env_vars
         assert rc == 0 and out["ok"], err
         j1[ts] = out["J1_delay_ms"]
     print(f"J1: {j1} ms")
-    assert j1["1"] == pytest.approx(20.0, abs=2.0)
-    assert j1["2"] == pytest.approx(j1["1"] / 2, abs=2.0)
+    assert j1["1"] == pytest.approx(20.0, abs=2.5)  # J1 is resolved to a step (5 ms)
+    assert j1["2"] == pytest.approx(j1["1"] / 2, abs=2.5)
 
 
 @pytest.mark.ros

@@ -30,12 +30,12 @@ Every set-point is clamped to the stroke and to the velocity limit (a set-point 
 wall time, what the actuator really does). Servo time is simulated time: a tick advances it
 by ``period`` (= dt / N) at full rate; the wall period of a tick is ``period * time_scale``.
 
-The measurement rule: the measurement of step k is what the transducers read after the tick
-at which the servo clock reached the step's time ``k * dt``. With target k known, the clock
-is never stepped over that time (the tick that would pass it ends on it), so the correction
-ends exactly on the target; if the target came late, the clock reached that time by
-prediction (the first tick at or past it), and the answer, sent when the target arrives,
-carries that tick's reading.
+The measurement rule: the measurement of step k is what the transducers read when the servo
+clock is at the step's time ``k * dt``. With target k known, the clock is never stepped over
+that time (the tick that would pass it ends on it), so the correction ends exactly on the
+target and the reading is that tick's. If the target came late, the clock passed that time
+by prediction between two ticks; the answer, sent when the target arrives, carries the two
+ticks' readings interpolated linearly to the step's time (:class:`ServoLoop`).
 """
 
 from __future__ import annotations
@@ -287,16 +287,30 @@ class ServoLoop:
     def __init__(self, clock: ServoClock, device, limits: ActuatorLimits) -> None:
         self.clock, self.device, self.limits = clock, device, limits
         self._readings: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None  # last tick's reading
 
     def tick(self) -> list[tuple[object, np.ndarray, np.ndarray]]:
         """Run one tick; returns the (tag, displacement, force) answers due now. Raises
-        ActuatorFault when the load cell reads over the force limit (the caller holds)."""
-        reached, answers = self.clock.tick()
-        self.device.apply(self.clock.setpoint)
+        ActuatorFault when the load cell reads over the force limit (the caller holds).
+
+        A step's reading is the transducers at its time: at this tick when the clock landed
+        on it (a known target), else interpolated linearly between the two ticks around it
+        (the clock passed it while predicting, within one tick)."""
+        clock = self.clock
+        reached, answers = clock.tick()
+        self.device.apply(clock.setpoint)
         disp, force = self.device.read()
         reason = self.limits.check_force(force)
         if reason:
             raise ActuatorFault(reason)
+        disp, force = np.array(disp, dtype=float), np.array(force, dtype=float)
         if reached is not None:
-            self._readings[reached] = (np.array(disp, dtype=float), np.array(force, dtype=float))
+            t_step, prev = reached * clock.dt, self._prev
+            if prev is None or clock.time <= t_step + EPS or prev[0] >= clock.time:
+                self._readings[reached] = (disp, force)
+            else:
+                w = (t_step - prev[0]) / (clock.time - prev[0])
+                self._readings[reached] = (prev[1] + w * (disp - prev[1]),
+                                           prev[2] + w * (force - prev[2]))
+        self._prev = (clock.time, disp, force)
         return [(tag, *self._readings.pop(step)) for tag, step in answers]
