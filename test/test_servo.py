@@ -184,3 +184,13 @@ def test_offline_servo_run_with_every_target_late_uses_them_and_stays_on_the_ide
     assert counters["servo_late_targets"] > 0.5 * res.steps
     for key, value in ideal.items():
         assert abs(res.responses[key][0] / value[0] - 1) < 1e-3, key
+
+
+def test_hs_test_refuses_a_step_that_is_not_whole_servo_periods_before_starting():
+    from sstp_ros.hs_test import HSTestOptions, check_options
+
+    cfg = load_experiment()
+    check_options(cfg, HSTestOptions(vp=0.44, tp=2.2, time_scale=2.0))
+    with pytest.raises(ValueError, match="servo.rate_hz"):
+        check_options(cfg, HSTestOptions(vp=0.44, tp=2.2, time_scale=1.5))
+    check_options(cfg, HSTestOptions(vp=0.44, tp=2.2, time_scale=1.5, ps="external"))
