@@ -109,6 +109,32 @@ def test_shipped_devices_keep_the_same_contract(launch_ps, client, hardware, tim
     assert ("servo_ticks" in values) == (time_scale > 0)
 
 
+class NoResetSpring:
+    """A device without ``reset`` (a lab's actuator that cannot home by itself)."""
+
+    def __init__(self, params) -> None:
+        self.position = [0.0]
+
+    def apply(self, setpoint) -> None:
+        self.position = list(setpoint)
+
+    def read(self):
+        return self.position, [1e5 * p for p in self.position]
+
+    def hold(self) -> None:
+        pass
+
+
+@pytest.mark.ros
+def test_a_device_without_reset_gets_no_reset_service_and_still_runs(launch_ps, client):
+    launch_ps(hardware="test_servo_dds:NoResetSpring")
+    client.activate()
+    assert client.round_trip(1, [0.001]).effort[0] == pytest.approx(100.0)
+    assert not client.reset_cli.wait_for_service(timeout_sec=2.0)
+    served = [n for n, _ in client.node.get_service_names_and_types_by_node("ps", "/")]
+    assert c.PS_CHANGE_STATE_SERVICE in served and c.PS_RESET_SPECIMEN_SERVICE not in served
+
+
 @pytest.fixture
 def launch_ps(ros_env_vars, tmp_path):
     """Start the shipped PS node with these parameters; stopped (by PID group) after."""
