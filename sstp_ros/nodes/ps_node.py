@@ -43,7 +43,7 @@ from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
 from sstp_ros.hardware import HardwareFactory, HardwareParams, load_hardware_factory
-from sstp_ros.nodes import runtime
+from sstp_ros.nodes import realtime, runtime
 from sstp_ros.nodes.lifecycle_guard import LifecycleGuard
 from sstp_ros.physics.actuator import ActuatorLimits
 from sstp_ros.physics.servo import ServoClock, ServoLoop, ServoState, servo_settings
@@ -254,6 +254,7 @@ class PSNode(LifecycleNode):
 
     def _servo_run(self, loop: ServoLoop) -> None:
         """The servo thread: any error in it trips (holds) rather than leave a silent PS."""
+        realtime.raise_this_thread()  # as the data path, above the main node's executor
         try:
             self._servo_ticks(loop)
         except Exception as exc:

@@ -66,6 +66,21 @@ def lower_main_thread() -> None:
         _note(f"main thread kept FIFO {prio} ({exc})")
 
 
+def raise_this_thread() -> None:
+    """Run the calling thread at the process's configured SCHED_FIFO priority.
+
+    For a thread started from the main thread after :func:`lower_main_thread` (the PS's servo
+    thread, created at activation): it would inherit the main thread's lower priority and
+    then wait behind the main node's executor."""
+    prio = APPLIED.get("fifo_priority")
+    if prio is None:
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))  # 0 = this thread
+    except OSError as exc:
+        _note(f"thread kept its priority ({exc})")
+
+
 def trace_marker():
     """The ftrace marker file named by ``SSTP_TRACE_MARKER`` (line-buffered), else None.
 
