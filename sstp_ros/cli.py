@@ -158,9 +158,14 @@ def cmd_redrive(args) -> int:
 HS_FIGURES = ("steps", "late_steps", "late_fraction", "steps_per_s", "latency_p50_ms",
               "latency_p99_ms", "latency_max_ms", "jitter_p50_ms", "jitter_p99_ms",
               "jitter_max_ms", "wall_s")
+#: the PS's servo clock in a real-time test (docs/contract.md)
+SERVO_FIGURES = ("ps_paced", "servo_rate_hz", "servo_ticks", "servo_predicted_ticks",
+                 "servo_slowdown_ticks", "servo_held_ticks", "servo_late_targets",
+                 "servo_clamped_ticks", "servo_max_horizon_ms", "servo_overruns")
 
 
-def _hs_test(cfg, opts, as_json: bool, bench: bool = False, extra: dict | None = None) -> int:
+def _hs_test(cfg, opts, as_json: bool, bench: bool = False, extra: dict | None = None,
+             floor: dict | None = None) -> int:
     """Run one test over DDS and print it; exit 1 with the reason when it did not complete,
     ``EXIT_INCOMPLETE_BAG`` when it did but its bag (``--record``) lost samples (the
     responses are printed all the same).
@@ -175,7 +180,7 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False, extra: dict | None =
         print(f"sstp: {exc}", file=sys.stderr)
         return 2
     out = {"ok": result["ok"], "reason": result.get("reason", "")}
-    keys = HS_FIGURES
+    keys = HS_FIGURES + SERVO_FIGURES
     record_keys = ("bag", "bag_commands", "bag_measurements", "bag_complete", "bag_note",
                    "recorder_window", "recorder_waits", "recorder_wait_s", "recorder_note",
                    "recorder_drain_note")
@@ -193,6 +198,8 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False, extra: dict | None =
              "rt_notes")
     out.update({k: result[k] for k in keys if k in result})
     out.update(extra or {})
+    if bench:
+        out.update(_loop_ratios(out, floor or {}))
     _print(out, as_json)
     if not out["ok"]:
         print(f"sstp: HS test failed: {out['reason']}", file=sys.stderr)
@@ -201,6 +208,25 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False, extra: dict | None =
         print(f"sstp: test completed, but incomplete bag: {out['bag_note']}", file=sys.stderr)
         return EXIT_INCOMPLETE_BAG
     return 0
+
+
+def _loop_ratios(out: dict, floor: dict) -> dict:
+    """The HS loop against the machine's floor measured in the same run (docs/performance.md),
+    and the servo's held/predicted fractions of its ticks."""
+    ratios: dict[str, object] = dict(floor)
+    ticks = out.get("servo_ticks") or 0
+    if ticks:
+        ratios["servo_held_fraction"] = out["servo_held_ticks"] / ticks
+        ratios["servo_predicted_fraction"] = out["servo_predicted_ticks"] / ticks
+        ratios["servo_late_target_fraction"] = out["servo_late_targets"] / max(1, out["steps"])
+    if floor and "late_fraction" in out:
+        f = floor["floor_late_fraction"]
+        ratios["late_over_floor"] = out["late_fraction"] / f if f else None
+        if ticks:
+            ratios["held_over_floor"] = ratios["servo_held_fraction"] / f if f else None
+    ratios["loadavg"] = Path("/proc/loadavg").read_text().split()[:3] \
+        if Path("/proc/loadavg").exists() else None
+    return ratios
 
 
 def cmd_hs_test(args) -> int:
@@ -212,6 +238,7 @@ def cmd_hs_test(args) -> int:
         pid_file=Path(args.pid_file) if args.pid_file else None, seed=args.seed,
         watchdog_timeout=args.watchdog_timeout, record=Path(args.record) if args.record else None,
         live=args.live,
+        ps_servo=args.ps_servo,
     )
     return _hs_test(cfg, opts, args.json)
 
@@ -257,9 +284,17 @@ def cmd_bench(args) -> int:
 
         cfg = _with_simulation(load_experiment(args.config), dt=1.0 / args.rate,
                                duration=args.duration)
+        if args.servo_rate is not None:
+            cfg = cfg.model_copy(update={"servo": cfg.servo.model_copy(
+                update={"rate_hz": float(args.servo_rate)})})
         vp, tp = (sum(b) / 2 for b in (cfg.bounds.vp, cfg.bounds.tp))
         opts = HSTestOptions(vp=vp, tp=tp, time_scale=args.time_scale, test_id="bench-loop",
                              record=Path(args.record) if args.record else None)
+        floor = {}
+        if args.time_scale > 0 and not args.no_floor:  # the machine's floor, same run
+            from sstp_ros.udp_floor import measure
+
+            floor = measure(args.rate, args.duration)
         extra = None
         if args.record:  # the same test without the recorder first: both rates, same run
             from dataclasses import replace
@@ -271,7 +306,7 @@ def cmd_bench(args) -> int:
             except ValueError:  # bad input: the recorded run below says which (exit 2)
                 plain = {}
             extra = {"steps_per_s_unrecorded": plain.get("steps_per_s")}
-        return _hs_test(cfg, opts, args.json, bench=True, extra=extra)
+        return _hs_test(cfg, opts, args.json, bench=True, extra=extra, floor=floor)
     raise SystemExit(f"unknown benchmark {args.what!r}")
 
 
@@ -363,6 +398,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--record", default=None,
                     help="loop: record the test to this bag directory (recorder running); "
                          "the same test also runs without it first (steps_per_s_unrecorded)")
+    sp.add_argument("--servo-rate", type=positive_float, default=None,
+                    help="loop: the PS's servo rate [Hz] (default: config, 1000); the NS step "
+                         "1/rate * time scale must be a whole number of servo periods")
+    sp.add_argument("--no-floor", action="store_true",
+                    help="loop: skip the machine-floor UDP round trip measured first")
     sp.set_defaults(func=cmd_bench)
 
     sp = sub.add_parser("node", help="run a node process: ns, ps, recorder, supervisor or live")
@@ -387,6 +427,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--record", default=None, metavar="DIR",
                     help="record every topic of the test to this bag directory")
     live_flag(sp)
+    sp.add_argument("--ps-servo", action="store_true",
+                    help="--ps external: that PS has a servo clock and paces a real-time test")
     sp.set_defaults(func=cmd_hs_test)
 
     sub.add_parser("record", help="record topics to a rosbag2-compatible MCAP bag "

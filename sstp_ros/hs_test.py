@@ -57,6 +57,7 @@ class HSTestOptions:
     test_id: str = ""
     record: Path | None = None  # bag directory: every topic of the test, via the recorder node
     live: int | None = None  # port of a live view (``sstp live``) started with the test
+    ps_servo: bool = False  # an external PS with its own servo clock paces a real-time test
 
 
 def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
@@ -78,6 +79,10 @@ def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
         from sstp_ros.nodes.live import check_port
 
         check_port(opts.live)
+    if opts.time_scale > 0 and opts.ps == "emulator":  # the PS's servo clock must fit
+        from sstp_ros.physics.servo import servo_settings
+
+        servo_settings(cfg, opts.time_scale)
 
 
 def ros_args(params: dict[str, object]) -> list[str]:
@@ -303,6 +308,21 @@ class LabClient:
         return result
 
 
+class PSServoFigures:
+    """The PS's latest ``servo_*`` figures from its /diagnostics (they count up to the last
+    step it answered, so the report of its deactivation has the test's totals)."""
+
+    def __init__(self, node) -> None:
+        self.values: dict[str, float | int] = {}
+        node.create_subscription(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, self._on_status,
+                                 c.DIAGNOSTICS_QOS)
+
+    def _on_status(self, msg) -> None:
+        for status in msg.status:
+            if status.name == c.PS_STATUS_NAME:
+                self.values.update(c.servo_values(c.diagnostic_values(status)))
+
+
 def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
     """Run one test over DDS; the NS's summary with ``ok`` and ``reason``.
 
@@ -331,12 +351,15 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             "test_id": test_id, "time_scale": float(opts.time_scale),
             "watchdog_timeout": float(opts.watchdog_timeout), "result_file": str(result_file),
             "recorder_window": c.RECORDER_WINDOW_STEPS if opts.record else 0,
+            # the shipped PS runs a servo clock in real time; it then paces the test
+            "ps_paced": opts.time_scale > 0 and (opts.ps == "emulator" or opts.ps_servo),
         }
         specs = [NodeSpec("ns", [*python, "ns", *ros_args(ns_params)],
                           {**env, **launcher_env("ns", opts.time_scale)},
                           ready_name="ns_integrator")]
         if opts.ps == "emulator":
-            ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed}
+            ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed,
+                         "time_scale": float(opts.time_scale)}
             specs.append(NodeSpec("ps", [*python, "ps", *ros_args(ps_params)],
                                   {**env, **launcher_env("ps", opts.time_scale)}))
         if opts.record:
@@ -347,6 +370,7 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
         specimen, result, since_ns = "", {}, 0
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
             client = LabClient()
+            servo = PSServoFigures(client.node)
             try:
                 specimen = client.prepare_ps()
                 if opts.record:
@@ -362,6 +386,9 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             finally:
                 if "ps" not in procs or procs["ps"].alive():  # a dead PS: no 2 s wait on it
                     client.deactivate_ps()
+                if opts.time_scale > 0:  # the deactivation's report has the final servo figures
+                    client.drain(0.2)
+                    result.update(servo.values)
                 if opts.record:
                     client.finish_recording(result, test_id, c.dt_to_ns(cfg.simulation.dt),
                                             since_ns)
