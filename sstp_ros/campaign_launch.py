@@ -50,6 +50,11 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
         from sstp_ros.nodes.live import check_port
 
         check_port(live)
+    ps_paced = time_scale > 0 and ps == "emulator"  # the shipped PS's servo clock paces
+    if ps_paced:  # its clock must fit the NS step: refused before anything starts
+        from sstp_ros.physics.servo import servo_settings
+
+        servo_settings(ecfg, time_scale)
     out.mkdir(parents=True, exist_ok=True)
     if (out / "campaign.json").exists() and not resume:
         raise FileExistsError(f"{out / 'campaign.json'} exists: use --resume or another --out")
@@ -64,7 +69,8 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
         NodeSpec("recorder", [*node, "recorder", "--idle", "--sync"], env),
     ]
     if ps == "emulator":
-        ps_params = {"config": str(experiment), "ideal": ccfg.hs.ideal, "seed": 0}
+        ps_params = {"config": str(experiment), "ideal": ccfg.hs.ideal, "seed": 0,
+                     "time_scale": float(time_scale)}
         specs.insert(1, NodeSpec("ps", [*node, "ps", *ros_args(ps_params)],
                                  {**env, **launcher_env("ps", time_scale)}))
     supervisor = [*node, "supervisor", "--campaign", str(Path(config).resolve()),
@@ -74,6 +80,8 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
                   "--mc-cache", str(Path(mc_cache).resolve())]
     if resume:
         supervisor.append("--resume")
+    if ps_paced:
+        supervisor.append("--ps-paced")
     specs.append(NodeSpec("supervisor", supervisor, env, ready_timeout=60.0))
     if live is not None:  # first: a viewer connects while the others start
         specs.insert(0, live_spec(live, env))

@@ -197,8 +197,10 @@ class DDSTestRunner:
     """The campaign's HS runner: one test over DDS through long-lived NS, PS and recorder."""
 
     def __init__(self, client: SupervisorClient, experiment: Path, out_dir: Path,
-                 time_scale: float, watchdog_timeout: float, n_steps: int, dt_ns: int):
+                 time_scale: float, watchdog_timeout: float, n_steps: int, dt_ns: int,
+                 ps_paced: bool = False):
         self.client, self.experiment, self.out_dir = client, experiment, out_dir
+        self.ps_paced = ps_paced
         self.time_scale, self.watchdog_timeout = time_scale, watchdog_timeout
         self.dt_ns = dt_ns
         self.limit = 60.0 + 0.01 * n_steps * (1 + time_scale)
@@ -222,6 +224,7 @@ class DDSTestRunner:
             "config": str(self.experiment), "vp": vp, "tp": tp, "test_id": name,
             "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,
             "result_file": str(result_file), "recorder_window": c.RECORDER_WINDOW_STEPS,
+            "ps_paced": self.ps_paced,
         })
         specimen = client.prepare_ps_for_test(seed)
         client.split(bag_dir)
@@ -289,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--resume", action="store_true")
     p.add_argument("--time-scale", type=float, default=0.0)
+    p.add_argument("--ps-paced", action="store_true",
+                   help="real time: the PS's servo clock paces each test (NS ps_paced)")
     p.add_argument("--watchdog-timeout", type=float, default=2.0)
     p.add_argument("--mc-cache", default="runs/cache")
     args = p.parse_args(rclpy.utilities.remove_ros_args(argv))
@@ -308,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
         n_steps = round(ecfg.simulation.duration / ecfg.simulation.dt)
         runner = DDSTestRunner(client, Path(args.experiment).resolve(), args.out,
                                args.time_scale, args.watchdog_timeout, n_steps,
-                               c.dt_to_ns(ecfg.simulation.dt))
+                               c.dt_to_ns(ecfg.simulation.dt), ps_paced=args.ps_paced)
 
         def retry(test_id: int, attempt: int, reason: str) -> None:
             print(f"supervisor: test {test_id} attempt {attempt} failed: {reason}; retrying",
