@@ -168,3 +168,22 @@ def test_campaign_with_an_external_ps(campaign_config, ros_env_vars, tmp_path):
     assert summary["ok"] and summary["n_tests"] == 6
     assert list((out / "logs").glob("ns*")) and not list((out / "logs").glob("ps*"))
     _pids_gone(out)
+
+
+def test_real_time_campaign_runs_on_the_servo_clock(campaign_config, ros_env_vars, tmp_path):
+    """`--time-scale 1`: the emulated PS's servo clock paces every test, and campaign.json
+    keeps each test's servo figures."""
+    camp = yaml.safe_load(campaign_config.read_text())
+    camp["protocol"].update(max_tests=5, min_tests=5)
+    config = campaign_config.parent / "campaign_rt.yaml"
+    config.write_text(yaml.safe_dump(camp))
+    out = tmp_path / "rt"
+    proc = _campaign(config, out, ros_env_vars, "--time-scale", "1")
+    stdout, stderr = proc.communicate(timeout=350)
+    assert proc.returncode == 0, stderr
+    tests = json.loads((out / "campaign.json").read_text())["tests"]
+    assert len(tests) == 5
+    for t in tests:
+        assert t["ns"]["ps_paced"] is True
+        assert t["ns"]["servo_ticks"] >= t["ns"]["steps"]  # >= 1 tick a step
+    _pids_gone(out)

@@ -31,7 +31,7 @@ import numpy as np
 from sstp_ros import bag
 from sstp_ros import contract as c
 from sstp_ros.campaign import Campaign, IncompleteRecord, load_campaign
-from sstp_ros.hs_test import HSTestError, LabClient, recorded_streams
+from sstp_ros.hs_test import HSTestError, LabClient, PSServoFigures, recorded_streams
 from sstp_ros.nodes.ns_node import NS_NODE_NAME
 from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
 from sstp_ros.physics.responses import RESPONSE_NAMES, responses_from_history
@@ -193,6 +193,11 @@ def recorded_responses(bag_dir: Path) -> tuple[dict[str, float], int]:
     return responses_from_history(np.array(du), np.array(r)), len(du)
 
 
+#: the PS servo clock's figures of a real-time test, kept per test in campaign.json
+SERVO_KEYS = ("ps_paced", "servo_ticks", "servo_predicted_ticks", "servo_slowdown_ticks",
+              "servo_held_ticks", "servo_max_horizon_ms")
+
+
 class DDSTestRunner:
     """The campaign's HS runner: one test over DDS through long-lived NS, PS and recorder."""
 
@@ -201,6 +206,7 @@ class DDSTestRunner:
                  ps_paced: bool = False):
         self.client, self.experiment, self.out_dir = client, experiment, out_dir
         self.ps_paced = ps_paced
+        self.servo = PSServoFigures(client.node)  # the totals of each real-time test
         self.time_scale, self.watchdog_timeout = time_scale, watchdog_timeout
         self.dt_ns = dt_ns
         self.limit = 60.0 + 0.01 * n_steps * (1 + time_scale)
@@ -231,17 +237,22 @@ class DDSTestRunner:
         if self.view is not None:
             self.view.publish()
         result: dict = {}
+        self.servo.values.clear()  # counters restart with each activation
         try:
             since_ns = time.time_ns()
             client.start_ns()
             result = self._wait(result_file)
         finally:
             client.deactivate_ps()
+            if self.ps_paced:  # the deactivation's report has the test's servo totals
+                client.drain(0.2)
+                result.update(self.servo.values)
             client.finish_recording(result, name, self.dt_ns, since_ns)
             client.split(None)
         timing = {k: result.get(k) for k in ("steps", "late_steps", "steps_per_s",
                                              "latency_p50_ms", "latency_p99_ms", "wall_s",
-                                             "recorder_waits", "recorder_wait_s")}
+                                             "recorder_waits", "recorder_wait_s",
+                                             *SERVO_KEYS) if k in result}
         try:
             if not result.get("ok"):
                 raise HSTestError(f"test {test_id}: {result.get('reason')}")
