@@ -2,7 +2,7 @@
 
 Two external PS nodes, each a separate process started before the test and stopped by PID:
 
-- ``LinearSpringPS`` below, written from ``docs/contract.md`` alone (rclpy and message types
+- ``test/standard_ps.py``, written from ``docs/contract.md`` alone (rclpy and message types
   only, nothing of this project): an ideal actuator on a linear spring, r = k du;
 - the shipped ``ps`` node over its loopback spring device (``hardware:=loopback``).
 
@@ -29,73 +29,6 @@ VP, TP = 0.44, 2.20
 RTOL = 1e-9
 
 
-def main() -> int:
-    """The contract's PS, minimally: a lifecycle node ``ps`` with a linear spring."""
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-    from std_srvs.srv import Trigger
-
-    hs_qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                        depth=1, durability=DurabilityPolicy.VOLATILE)
-    ok = TransitionCallbackReturn.SUCCESS
-
-    class LinearSpringPS(LifecycleNode):
-        def __init__(self) -> None:
-            super().__init__("ps")
-            self.ids, self.active, self.configured, self.last_ns = ["act1"], False, False, 0
-            self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-            self.create_service(Trigger, "~/reset_specimen", self.on_reset)
-
-        def on_configure(self, state):
-            self.pub = self.create_publisher(JointState, "/hs/measurement", hs_qos)
-            self.create_subscription(JointState, "/hs/command", self.on_command, hs_qos)
-            self.configured = True
-            return ok
-
-        def on_activate(self, state):
-            self.active, self.last_ns = True, 0
-            return ok
-
-        def on_deactivate(self, state):
-            self.active = False  # hold: an ideal actuator stays where it is
-            return ok
-
-        def on_reset(self, request, response):
-            response.success = self.configured and not self.active
-            return response
-
-        def on_command(self, msg) -> None:
-            if not self.active:
-                return
-            ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-            du = list(msg.position)
-            if (list(msg.name) != self.ids or len(du) != 1 or not math.isfinite(du[0])
-                    or ns <= self.last_ns):
-                self.active = False
-                self.trigger_deactivate()
-                return
-            self.last_ns = ns
-            self.pub.publish(JointState(header=msg.header, name=self.ids, position=du,
-                                        effort=[K * du[0]]))
-
-    rclpy.init()
-    node = LinearSpringPS()
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    print("SSTP-READY ps", flush=True)
-    try:
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        rclpy.try_shutdown()
-    return 0
-
-
 def linear_experiment(tmp_path: Path) -> Path:
     from sstp_ros.config import DEFAULT_EXPERIMENT
 
@@ -107,8 +40,9 @@ def linear_experiment(tmp_path: Path) -> Path:
     return path
 
 
+STANDARD_PS = Path(__file__).with_name("standard_ps.py")
 ACTUATORS = {
-    "in_test_spring": [sys.executable, __file__],
+    "standard_spring": [sys.executable, str(STANDARD_PS), "--with-reset"],
     "loopback": [sys.executable, "-m", "sstp_ros.nodes.ps_node", "--ros-args",
                  "-p", "hardware:=loopback", "-p", f"stiffness:={K!r}"],
 }
@@ -176,11 +110,6 @@ def test_loopback_refuses_unsafe_commands_and_holds(ros_env_vars, tmp_path, bad)
         stop_node(ps)
 
 
-if __name__ == "__main__":
-    sys.exit(main())
-
-
-STANDARD_PS = Path(__file__).with_name("standard_ps.py")
 
 
 def bag_steps(bag_dir: Path, topic: str) -> list[int]:

@@ -34,7 +34,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
@@ -43,7 +42,7 @@ from sstp_ros import contract as c
 from sstp_ros import msg_definitions
 from sstp_ros.arguments import Parser, positive_float, positive_int, regex, tcp_port
 from sstp_ros.nodes.recorder import TopicDiscovery, TopicFilter
-from sstp_ros.nodes.runtime import SWITCH_INTERVAL_S, DataPath
+from sstp_ros.nodes.runtime import SWITCH_INTERVAL_S, spin_until_shutdown
 
 NODE_NAME = "live"
 DATA_NODE_NAME = f"{NODE_NAME}_data"  # the node whose subscriptions carry the bridged topics
@@ -261,29 +260,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     url = f"ws://{args.host}:{server.port}"
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     rclpy.init(args=argv)
-    node = data_path = None
-    executor = SingleThreadedExecutor()
     try:
         node = LiveBridge(select, url, queue_full, viewers, depth=args.depth,
                           discovery_period=args.discovery_period)
-        executor.add_node(node)
-        data_path = DataPath(node.hs_node)
-        data_path.start()
-        print(c.ready_line(NODE_NAME), flush=True)
-        print(f"live view on {url} (Foxglove: Open connection > Foxglove WebSocket)", flush=True)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        spin_until_shutdown(node, NODE_NAME, banner=f"live view on {url} (Foxglove: Open "
+                            "connection > Foxglove WebSocket)")
+        level, message, values = node.status()
+        print(f"live closed: {values['received']} messages bridged, {values['lost']} lost, "
+              f"{values['viewer_queue_full_events']} viewer-queue-full events", flush=True)
     finally:
-        executor.shutdown()
-        if data_path is not None:
-            data_path.shutdown()
-        if node is not None:
-            level, message, values = node.status()
-            print(f"live closed: {values['received']} messages bridged, {values['lost']} lost, "
-                  f"{values['viewer_queue_full_events']} viewer-queue-full events", flush=True)
-            node.hs_node.destroy_node()
-            node.destroy_node()
         server.stop()
         rclpy.try_shutdown()
     return 0

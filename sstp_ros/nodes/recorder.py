@@ -37,7 +37,6 @@ from datetime import datetime
 from pathlib import Path
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
@@ -460,26 +459,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     sink = BagThread(make_writer(out) if out else None, make_writer)
     sys.setswitchinterval(runtime.SWITCH_INTERVAL_S)  # the writer thread never stalls a take
     rclpy.init(args=argv)
-    node = data_path = None
-    executor = SingleThreadedExecutor()
     try:
         node = Recorder(sink, select, depth=args.depth, discovery_period=args.discovery_period,
                         sync=args.sync)
-        executor.add_node(node)
-        data_path = runtime.DataPath(node.data_node, batch_s=args.take_period)
-        data_path.start()
-        print(c.ready_line(NODE_NAME), flush=True)
-        print(f"recording to {out or '(idle until ~/split)'}", flush=True)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        runtime.spin_until_shutdown(node, NODE_NAME, data_node=node.data_node,
+                                    batch_s=args.take_period,
+                                    banner=f"recording to {out or '(idle until ~/split)'}")
     finally:
-        executor.shutdown()
-        if data_path is not None:
-            data_path.shutdown()
-        if node is not None:
-            node.data_node.destroy_node()
-            node.destroy_node()
         rclpy.try_shutdown()
         info = sink.stop()
         print(f"closed {out or 'recorder'}: {info.get('message_count', 0)} messages", flush=True)

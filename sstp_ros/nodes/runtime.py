@@ -126,24 +126,33 @@ class DataPath:
                     time.sleep(self.batch_s)
 
 
-def spin_until_shutdown(node, ready_name: str, on_exit: Callable[[], None]) -> int:
-    """Spin `node` and its `hs_node` until SIGINT/SIGTERM; `on_exit` runs first on the way out
-    (the NS ends its test, the PS holds). Prints ``contract.ready_line(ready_name)`` once up."""
+def spin_until_shutdown(node, ready_name: str, on_exit: Callable[[], None] = lambda: None, *,
+                        data_node=None, batch_s: float = 0.0, banner: str = "") -> int:
+    """Spin `node` on an executor and its data-path node (default ``node.hs_node``) on a
+    :class:`DataPath` until SIGINT/SIGTERM; `on_exit` runs first on the way out (the NS ends
+    its test, the PS holds). Prints ``contract.ready_line(ready_name)`` and `banner` once up.
+    Every node process (NS, PS, recorder, live view) starts and stops this way."""
+    data_node = node.hs_node if data_node is None else data_node
     executor = SingleThreadedExecutor()
     executor.add_node(node)
-    data_path = DataPath(node.hs_node)
+    data_path = DataPath(data_node, batch_s=batch_s)
     data_path.start()
     realtime.lower_main_thread()
     print(c.ready_line(ready_name), flush=True)
+    if banner:
+        print(banner, flush=True)
     try:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:  # SIGTERM's shutdown raced the executor's next wait set
+        if node.context.ok():
+            raise
     finally:
         on_exit()
         executor.shutdown()
         data_path.shutdown()
-        node.hs_node.destroy_node()
+        data_node.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
