@@ -40,6 +40,25 @@ def linear_experiment(tmp_path: Path) -> Path:
     return path
 
 
+def external_hs_test(ps, config: Path, env: dict, *extra: str, stderr: bool = False):
+    """``sstp hs-test --ps external`` against the running `ps`, which is stopped after; the
+    result (and the completed process with ``stderr``). The PS must have outlived the test."""
+    from sstp_ros.processes import stop_node
+
+    try:
+        run = subprocess.run(
+            [sys.executable, "-m", "sstp_ros.cli", "hs-test", "--ps", "external", "--json",
+             "--config", str(config), "--vp", str(VP), "--tp", str(TP),
+             "--watchdog-timeout", "2.0", *extra],
+            env=env, capture_output=True, text=True, timeout=80)
+        assert ps.alive(), ps.log()
+    finally:
+        stop_node(ps)
+    assert run.returncode == 0, run.stderr + ps.log()
+    out = json.loads(run.stdout.splitlines()[-1])
+    return (out, run) if stderr else out
+
+
 STANDARD_PS = Path(__file__).with_name("standard_ps.py")
 ACTUATORS = {
     "standard_spring": [sys.executable, str(STANDARD_PS), "--with-reset"],
@@ -54,21 +73,11 @@ def test_external_linear_actuator_matches_offline(ros_env_vars, tmp_path, actuat
     from sstp_ros.config import load_experiment
     from sstp_ros.physics.responses import RESPONSE_NAMES
     from sstp_ros.physics.simulate import simulate
-    from sstp_ros.processes import NodeSpec, start_node, stop_node
+    from sstp_ros.processes import NodeSpec, start_node
 
     config = linear_experiment(tmp_path)
     ps = start_node(NodeSpec("ps", ACTUATORS[actuator], ros_env_vars), tmp_path)
-    try:
-        run = subprocess.run(
-            [sys.executable, "-m", "sstp_ros.cli", "hs-test", "--ps", "external", "--json",
-             "--config", str(config), "--vp", str(VP), "--tp", str(TP),
-             "--watchdog-timeout", "2.0"],
-            env=ros_env_vars, capture_output=True, text=True, timeout=80)
-        assert ps.alive(), ps.log()
-    finally:
-        stop_node(ps)
-    assert run.returncode == 0, run.stderr + ps.log()
-    out = json.loads(run.stdout.splitlines()[-1])
+    out = external_hs_test(ps, config, ros_env_vars)
     offline = simulate(load_experiment(config), VP, TP, "hs").responses
     for key in RESPONSE_NAMES:
         rel = abs(out[key] - offline[key][0]) / abs(offline[key][0])
@@ -136,23 +145,14 @@ def test_standard_managed_ps_recorded_hs_test(ros_env_vars, tmp_path, time_scale
     from sstp_ros.config import load_experiment
     from sstp_ros.hs_test import SPECIMEN_AS_MOUNTED, SPECIMEN_RESET
     from sstp_ros.physics.simulate import simulate
-    from sstp_ros.processes import NodeSpec, start_node, stop_node
+    from sstp_ros.processes import NodeSpec, start_node
 
     config = linear_experiment(tmp_path)
     argv = [sys.executable, str(STANDARD_PS), *(["--with-reset"] if reset else [])]
     ps = start_node(NodeSpec("ps", argv, ros_env_vars), tmp_path)
     record = tmp_path / "bag"
-    try:
-        run = subprocess.run(
-            [sys.executable, "-m", "sstp_ros.cli", "hs-test", "--ps", "external", "--json",
-             "--config", str(config), "--vp", str(VP), "--tp", str(TP), "--record", str(record),
-             "--time-scale", str(time_scale), "--watchdog-timeout", "2.0"],
-            env=ros_env_vars, capture_output=True, text=True, timeout=80)
-        assert ps.alive(), ps.log()
-    finally:
-        stop_node(ps)
-    assert run.returncode == 0, run.stderr + ps.log()
-    out = json.loads(run.stdout.splitlines()[-1])
+    out, run = external_hs_test(ps, config, ros_env_vars, "--record", str(record),
+                                "--time-scale", str(time_scale), stderr=True)
     assert out["bag_complete"] and out["steps"] == 3000
     assert_bag_holds_every_step(record, 3000)
     assert out["specimen"] == (SPECIMEN_RESET if reset else SPECIMEN_AS_MOUNTED)

@@ -35,13 +35,13 @@ from dataclasses import dataclass
 
 import rclpy
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
 from sstp_ros import contract as c
 from sstp_ros import msg_definitions
 from sstp_ros.arguments import Parser, positive_float, positive_int, regex, tcp_port
-from sstp_ros.nodes.recorder import TopicDiscovery, TopicFilter
+from sstp_ros.nodes.recorder import TopicDiscovery, TopicFilter, recording_qos
 from sstp_ros.nodes.runtime import SWITCH_INTERVAL_S, spin_until_shutdown
 
 NODE_NAME = "live"
@@ -74,16 +74,13 @@ def check_port(port: int, host: str = DEFAULT_HOST) -> None:
 
 
 def live_qos(offered: Sequence[QoSProfile], depth: int = DEFAULT_DEPTH) -> QoSProfile:
-    """Best effort, volatile, KEEP_LAST ``depth``; reliable transient-local for latched topics."""
-    latched = bool(offered) and all(
-        q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered
-    )
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if latched else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
+    """The recorder's adaptation to the offered profiles (:func:`recording_qos`), but best
+    effort unless latched: a viewer must never make a writer resend (back-pressure the HS
+    loop); latched topics stay as offered, so a late viewer still gets them."""
+    qos = recording_qos(offered, depth)
+    if qos.durability != DurabilityPolicy.TRANSIENT_LOCAL:
+        qos.reliability = ReliabilityPolicy.BEST_EFFORT
+    return qos
 
 
 @dataclass
