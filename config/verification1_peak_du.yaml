@@ -1,13 +1,16 @@
 # Verification #1 of the paper: one discrepancy (peak_du) drives the search alone (j_max = 1).
 experiment: structure_2dof.yaml     # structure, specimen, actuator, noise, bounds
 protocol:
-  n_init: 4                         # Sobol' initial design
+  n_init: 8                         # Sobol' initial design (4 d; the paper: 4)
   seed: 0
-  stopping: robust                  # or: paper (max EI/mu* < tol, as published)
+  stopping: evidence                # or: robust (previous default), paper (as published)
   tol: 0.01
   max_tests: 40                     # hard budget, initial design included
-  min_tests: 10                     # robust rule: never stop before this many tests
-  patience: 4                       # robust rule: EI/mu* < 0.4 tol on this many iterations
+  min_tests: 10                     # never stop before this many tests
+  patience: 2                       # the evidence must hold on this many iterations
+  gap_tol: 0.05                     # (max UCB - max LCB of the tests) / mu* below this
+  loo_z: 3.0                        # every |LOO residual| / LOO std below this
+  fill_tol: 0.2                     # every point of the box within this of a test (unit box)
   objectives: [peak_du]
   discrepancy: absolute             # or: relative
   n_candidates: 4096

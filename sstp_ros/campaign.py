@@ -36,14 +36,23 @@ HSRunner = Callable[[int, float, float, int], dict]
 
 
 class ProtocolConfig(StrictModel):
-    n_init: Annotated[int, Field(ge=2)] = 4
+    """Keys of `SSTP` (docs/protocol.md); None takes the stopping rule's own default."""
+
+    n_init: Annotated[int, Field(ge=2)] | None = None  # paper/robust: 4, evidence: 4 d
     seed: int = 0
-    stopping: Literal["robust", "paper"] = "robust"
+    stopping: Literal["evidence", "robust", "paper"] = "evidence"
     tol: Annotated[float, Field(gt=0)] = 0.01
     max_tests: Annotated[int, Field(ge=2)] = 40
     min_tests: Annotated[int, Field(ge=1)] = 10
-    patience: Annotated[int, Field(ge=1)] = 4
+    patience: Annotated[int, Field(ge=1)] | None = None  # robust: 4, evidence: 2
     robust_tol: Annotated[float, Field(gt=0)] | None = None  # robust rule: default 0.4 tol
+    gap_tol: Annotated[float, Field(gt=0)] = 0.05  # evidence: regret gap / |mu*|
+    kappa: Annotated[float, Field(gt=0)] = 2.0  # evidence: UCB/LCB = mu +- kappa sigma
+    loo_z: Annotated[float, Field(gt=0)] = 3.0  # evidence: bound on |LOO residual| / LOO std
+    fill_tol: Annotated[float, Field(gt=0)] | None = None  # evidence: fill distance, unit box
+    boundary: bool | None = None  # corners and faces in the candidate set
+    explore_every: Annotated[int, Field(ge=0)] | None = None  # every k-th test: farthest point
+    theta_max: Annotated[float, Field(gt=0)] | None = None  # Kriging length-scale cap
     objectives: Annotated[list[Response], Field(min_length=1)] = list(RESPONSE_NAMES)
     discrepancy: Literal["absolute", "relative"] = "absolute"
     n_candidates: Annotated[int, Field(ge=16)] = 4096
@@ -143,7 +152,9 @@ class Campaign:
         self.sstp = SSTP(
             self.bounds, n_init=p.n_init, seed=p.seed, stopping=p.stopping, tol=p.tol,
             max_tests=p.max_tests, min_tests=p.min_tests, patience=p.patience,
-            robust_tol=p.robust_tol,
+            robust_tol=p.robust_tol, gap_tol=p.gap_tol, kappa=p.kappa, loo_z=p.loo_z,
+            fill_tol=p.fill_tol,
+            boundary=p.boundary, explore_every=p.explore_every, theta_max=p.theta_max,
             objectives=[RESPONSE_NAMES.index(o) for o in p.objectives],
             n_candidates=p.n_candidates, sampler=p.sampler,
         )
@@ -251,7 +262,7 @@ class Campaign:
             "experiment": self.ecfg.model_dump(mode="json"),
             "responses": list(RESPONSE_NAMES),
             "design": {
-                "n_init": self.ccfg.protocol.n_init,
+                "n_init": self.sstp.n_init,
                 "initial": self.sstp.initial_design().tolist(),
                 "X": self.sstp.X.tolist(),
             },

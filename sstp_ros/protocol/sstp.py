@@ -14,10 +14,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .acquisition import maximise_ei
-from .design import SAMPLERS, as_bounds, sample
+from .design import SAMPLERS, as_bounds, from_unit, sample, sample_unit, to_unit
 from .kriging import Kriging
 
-STOPPING_RULES = ("robust", "paper")
+STOPPING_RULES = ("evidence", "robust", "paper")
+
+#: The acquisition each rule was measured with (docs/protocol.md); an argument left at None
+#: takes its rule's value. "paper" and "robust" keep the published protocol (4 Sobol' tests, EI
+#: over Sobol' candidates, length scales up to 10 box widths); "evidence" explores first.
+RULE_DEFAULTS = {
+    "paper": {"n_init": 4, "boundary": False, "explore_every": 0, "theta_max": 10.0},
+    "robust": {"n_init": 4, "boundary": False, "explore_every": 0, "theta_max": 10.0},
+    "evidence": {"n_init": None, "boundary": True, "explore_every": 0, "theta_max": 1.0},
+}
 
 
 @dataclass
@@ -44,20 +53,31 @@ class SSTP:
     Parameters
     ----------
     bounds : (d, 2) box of the ground-motion parameters.
-    n_init : size of the scrambled-Sobol' initial design (the paper uses 4).
+    n_init : size of the scrambled-Sobol' initial design (the paper uses 4; "evidence": 4 d).
     seed : seeds the initial design, each iteration's candidate set and the Kriging multistarts.
-    stopping : "paper" stops the first time max_{j,x} EI_j/mu*_j < tol, exactly as published;
-        "robust" (default) needs max_{j,x} EI_j/mu*_j < `robust_tol` (default 0.4 tol) on
-        `patience` (default 4) consecutive iterations and at least `min_tests` tests (default
-        10 d, the usual size for a trustworthy Kriging fit). A surrogate fitted to few points can
-        be confidently wrong (the paper's Verification #1 stops too early for two of its three
-        discrepancies), and on a function with a narrow peak EI/mu* hovers at 0.3-1 % for many
-        iterations before a test falls into the peak: one published-threshold dip is no proof
-        of convergence, a sustained lower level is (docs/protocol.md has the measurements).
-    tol : the EI/mu* threshold of the paper rule (paper: 0.01).
+    stopping : "evidence" (default) stops when EI/mu* < tol, the confidence-bound regret gap
+        (max UCB over the box minus max LCB over the tested points, over |mu*|, Makarova et al.
+        2022) is below `gap_tol` and every leave-one-out standardised residual is within
+        `loo_z` (Jones et al. 1998), for every objective, on `patience` consecutive iterations,
+        after at least `min_tests` tests. "paper" stops the first time max_{j,x} EI_j/mu*_j <
+        tol, exactly as published; "robust" (the previous default) needs EI/mu* < `robust_tol`
+        on `patience` iterations and `min_tests` tests. A surrogate fitted to few points can be
+        confidently wrong: EI alone stops on a broad decoy next to a narrow peak no test has
+        come near (docs/protocol.md has the measurements).
+    tol : the EI/mu* threshold (paper: 0.01).
     robust_tol : the EI/mu* threshold of the robust rule (default 0.4 tol).
-    patience : consecutive iterations the robust threshold must hold (default 4).
-    max_tests : hard budget of tests including the initial design (default 40, both rules).
+    patience : consecutive iterations the rule must hold (robust: 4, evidence: 2).
+    max_tests : hard budget of tests including the initial design (default 40, every rule).
+    min_tests : never stop before this many tests (default 10 d).
+    gap_tol, kappa : regret-gap threshold (relative to |mu*|) and the confidence multiplier of
+        UCB/LCB = mu +- kappa sigma.
+    loo_z : bound on |LOO residual| / LOO std at every tested point.
+    fill_tol : bound on the fill distance (unit box) of the tests over S (default 0.1 sqrt(2 d):
+        0.2 for (Vp, Tp)).
+    boundary : add the 2^d corners and points on the 2 d faces to the candidate set S.
+    explore_every : every k-th iteration after the initial design tests the candidate farthest
+        from every tested point (unit box) instead of the EI maximiser (0: never).
+    theta_max : upper bound of the Kriging length scales (unit-box widths).
     objectives : indices j of the responses that drive the search (default: all); the paper's
         Verification #1 runs each discrepancy alone.
     n_candidates, sampler : size and kind ("sobol", "lhs", "random") of the candidate set S.
@@ -69,16 +89,23 @@ class SSTP:
     def __init__(
         self,
         bounds: np.ndarray,
-        n_init: int = 4,
+        n_init: int | None = None,
         seed: int = 0,
-        stopping: str = "robust",
+        stopping: str = "evidence",
         tol: float = 0.01,
         *,
         max_tests: int | None = None,
         objectives: list[int] | None = None,
         min_tests: int | None = None,
-        patience: int = 4,
+        patience: int | None = None,
         robust_tol: float | None = None,
+        gap_tol: float = 0.05,
+        kappa: float = 2.0,
+        loo_z: float = 3.0,
+        fill_tol: float | None = None,
+        boundary: bool | None = None,
+        explore_every: int | None = None,
+        theta_max: float | None = None,
         n_candidates: int = 4096,
         sampler: str = "sobol",
         n_refine: int = 3,
@@ -90,20 +117,30 @@ class SSTP:
         if sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
         self.bounds = as_bounds(bounds)
+        d = len(self.bounds)
+        rule = RULE_DEFAULTS[stopping]
+        n_init = rule["n_init"] if n_init is None else n_init
+        n_init = 4 * d if n_init is None else int(n_init)
         self.max_tests = 40 if max_tests is None else int(max_tests)
         if n_init < 2 or self.max_tests < n_init:
             raise ValueError("need n_init >= 2 and max_tests >= n_init")
-        self.n_init, self.seed, self.stopping, self.tol = int(n_init), int(seed), stopping, tol
+        self.n_init, self.seed, self.stopping, self.tol = n_init, int(seed), stopping, tol
         self.objectives = None if objectives is None else [int(j) for j in objectives]
-        self.min_tests = 10 * len(self.bounds) if min_tests is None else int(min_tests)
-        self.patience = int(patience)
+        self.min_tests = 10 * d if min_tests is None else int(min_tests)
+        self.patience = int(patience if patience is not None
+                            else 2 if stopping == "evidence" else 4)
         self.robust_tol = 0.4 * tol if robust_tol is None else float(robust_tol)
         if not 0 < self.robust_tol <= tol:
             raise ValueError("need 0 < robust_tol <= tol")
+        self.gap_tol, self.kappa, self.loo_z = float(gap_tol), float(kappa), float(loo_z)
+        self.fill_tol = 0.1 * np.sqrt(2 * d) if fill_tol is None else float(fill_tol)
+        self.boundary = rule["boundary"] if boundary is None else bool(boundary)
+        self.explore_every = int(rule["explore_every"] if explore_every is None
+                                 else explore_every)
+        self.theta_max = float(rule["theta_max"] if theta_max is None else theta_max)
         self.n_candidates, self.sampler, self.n_refine = int(n_candidates), sampler, int(n_refine)
         self.min_distance = float(min_distance)
-        self.kriging = dict(kriging or {})
-        d = len(self.bounds)
+        self.kriging = {"theta_bounds": (1e-2, self.theta_max), **(kriging or {})}
         self.X = np.empty((0, d))
         self.Y: np.ndarray | None = None
         self.history: list[dict] = []
@@ -113,7 +150,7 @@ class SSTP:
     @classmethod
     def from_state(cls, X: np.ndarray, Y: np.ndarray, history: list[dict] | None = None, *,
                    bounds: np.ndarray, **kwargs) -> SSTP:
-        """Rebuild a campaign from its stored tests (and history, which carries the streak)."""
+        """Rebuild a campaign from its stored tests (and history, which carries the streaks)."""
         sstp = cls(bounds, **kwargs)
         for x, y in zip(np.atleast_2d(X), np.atleast_2d(Y), strict=True):
             sstp.tell(x, y)
@@ -123,6 +160,27 @@ class SSTP:
     def initial_design(self) -> np.ndarray:
         """The n_init scrambled-Sobol' points (n_init x d); `ask` serves them first."""
         return sample(self.n_init, self.bounds, "sobol", seed=np.random.SeedSequence(self.seed))
+
+    def candidates(self, n: int) -> np.ndarray:
+        """The candidate set S of iteration n: space-filling points, plus corners and faces.
+
+        Peaks on a face or near a corner are where a Sobol' set is thinnest (a candidate lies on
+        a face with probability 0), and the real HS discrepancies peak on the Vp bound.
+        """
+        ss = np.random.SeedSequence([self.seed, n])
+        S = sample(self.n_candidates, self.bounds, self.sampler, seed=ss)
+        if not self.boundary:
+            return S
+        d = len(self.bounds)
+        U = [np.array(np.meshgrid(*[[0.0, 1.0]] * d)).reshape(d, -1).T]
+        face = sample_unit(max(self.n_candidates // (4 * d), 1), d,
+                           seed=np.random.SeedSequence([self.seed, n, 0]))
+        for i in range(d):
+            for side in (0.0, 1.0):
+                F = face.copy()
+                F[:, i] = side
+                U.append(F)
+        return np.vstack([S, from_unit(np.vstack(U), self.bounds)])
 
     def tell(self, x: np.ndarray, y: np.ndarray) -> None:
         """Add one test result; y holds every response (all j are updated with every test)."""
@@ -147,31 +205,59 @@ class SSTP:
             return self.initial_design()[n]
         objectives = self.objectives if self.objectives is not None else list(
             range(self.Y.shape[1]))
-        ss = np.random.SeedSequence([self.seed, n])
-        candidates = sample(self.n_candidates, self.bounds, self.sampler, seed=ss)
-        self.models, acquisitions = {}, []
+        candidates = self.candidates(n)
+        fill, owner = nearest_tested(candidates, self.X, self.bounds)
+        self.models, acquisitions, gaps, loo, ucb = {}, [], [], [], []
         for j in objectives:
             model = Kriging(bounds=self.bounds,
                             random_state=np.random.SeedSequence([self.seed, n, 1 + j]),
                             **self.kriging).fit(self.X, self.Y[:, j])
             self.models[j] = model
-            acquisitions.append(maximise_ei(model, self.bounds, candidates,
-                                            n_refine=self.n_refine, exclude=self.X,
-                                            min_distance=self.min_distance))
+            a = maximise_ei(model, self.bounds, candidates, n_refine=self.n_refine,
+                            exclude=self.X, min_distance=self.min_distance)
+            acquisitions.append(a)
+            mu, sd = model.predict(candidates, return_std=True)
+            ucb.append(mu + self.kappa * sd)
+            gaps.append(regret_gap(model, np.vstack([candidates, a.x, a.x_star]), self.X,
+                                   a.mu_star, self.kappa))
+            loo.append(loo_z(model, self.Y[:, j]))
         log_ei = np.array([a.log_ei for a in acquisitions])
         k = int(np.argmax(log_ei))
+        previous = next((h for h in self.history if h["n_tests"] == n - 1), None)
         met = bool(log_ei[k] < np.log(self.tol))
         robust_met = bool(log_ei[k] < np.log(self.robust_tol))
-        previous = next((h for h in self.history if h["n_tests"] == n - 1), None)
         streak = (previous["streak"] + 1 if previous else 1) if robust_met else 0
-        robust_ok = streak >= self.patience and n >= self.min_tests
-        if (met and self.stopping == "paper") or (robust_ok and self.stopping == "robust"):
+        loo_max = [float(np.max(z)) for z in loo]
+        evidence = {"ei": met, "gap": max(gaps) < self.gap_tol, "loo": max(loo_max) < self.loo_z,
+                    "fill": float(np.max(fill)) <= self.fill_tol, "min_tests": n >= self.min_tests}
+        evidence_met = all(evidence.values())
+        evidence_streak = ((previous.get("evidence_streak", 0) + 1 if previous else 1)
+                           if evidence_met else 0)
+        stop = {"paper": met,
+                "robust": streak >= self.patience and n >= self.min_tests,
+                "evidence": evidence_streak >= self.patience}[self.stopping]
+        if stop:
             self.stop_reason = "criterion"
         elif n >= self.max_tests:
             self.stop_reason = "budget"
         else:
             self.stop_reason = None
-        x = None if self.stop_reason else acquisitions[k].x
+        # Where EI has nothing left to say, test where the missing evidence is: the box region
+        # farthest from every test, the point of largest UCB, or the Voronoi cell of the test
+        # the surrogate predicts worst.
+        step, i = "ei", int(np.argmax(fill))
+        if self.explore_every and (n - self.n_init) % self.explore_every == self.explore_every - 1:
+            step = "explore"
+        elif self.stopping == "evidence" and met:
+            jg, jl = int(np.argmax(gaps)), int(np.argmax(loo_max))
+            if not evidence["fill"]:
+                step = "explore"
+            elif not evidence["gap"]:
+                step, i = "ucb", int(np.argmax(ucb[jg]))
+            elif not evidence["loo"]:
+                cell = owner == int(np.argmax(loo[jl]))
+                step, i = "loo", int(np.flatnonzero(cell)[np.argmax(ucb[jl][cell])])
+        x = (None if self.stop_reason else acquisitions[k].x if step == "ei" else candidates[i])
         self.history = [h for h in self.history if h["n_tests"] < n]
         self.history.append({
             "n_tests": n,
@@ -180,12 +266,23 @@ class SSTP:
             "x_star": [a.x_star.tolist() for a in acquisitions],
             "max_norm_ei": np.exp(log_ei).tolist(),
             "log_norm_ei": log_ei.tolist(),
-            "chosen_j": objectives[k],
+            "regret_gap": gaps,
+            "loo_max_z": loo_max,
+            "fill_distance": float(np.max(fill)),
+            "chosen_j": objectives[k] if step == "ei" else None,
+            "step": step,
             "chosen_x": None if x is None else x.tolist(),
             "hyperparameters": [_hyperparameters(self.models[j]) for j in objectives],
             "criterion_met": met,
             "robust_met": robust_met,
             "streak": streak,
+            "evidence": evidence,
+            "evidence_streak": evidence_streak,
+            "rule": self.stopping,
+            "limits": {"tol": self.tol, "robust_tol": self.robust_tol, "gap_tol": self.gap_tol,
+                       "kappa": self.kappa, "loo_z": self.loo_z, "fill_tol": self.fill_tol,
+                       "min_tests": self.min_tests,
+                       "patience": self.patience},
             "stop": self.stop_reason,
         })
         return x
@@ -198,14 +295,46 @@ class SSTP:
                               stop_reason=self.stop_reason, bounds=self.bounds)
 
 
+def regret_gap(model: Kriging, domain: np.ndarray, X: np.ndarray, mu_star: float, kappa: float,
+               scale_floor: float = 1e-12) -> float:
+    """(max UCB over `domain` - max LCB over the tested X) / |mu*| (Makarova et al. 2022).
+
+    A bound on the simple regret of the best tested point while the model is right: it stays
+    open wherever the surrogate is unsure that the box holds nothing better than the tests.
+    """
+    mu, sd = model.predict(domain, return_std=True)
+    mu_t, sd_t = model.predict(X, return_std=True)
+    return float((np.max(mu + kappa * sd) - np.max(mu_t - kappa * sd_t))
+                 / max(abs(mu_star), scale_floor))
+
+
+def loo_z(model: Kriging, y: np.ndarray) -> np.ndarray:
+    """|standardised leave-one-out residual| at every test (Jones et al. 1998: trust within 3)."""
+    mean, sd = model.loo_predictions()
+    return np.abs(y - mean) / np.maximum(sd, np.finfo(float).tiny)
+
+
+def nearest_tested(candidates: np.ndarray, X: np.ndarray, bounds: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Unit-box distance from every candidate to its nearest test, and that test's index.
+
+    The largest distance is the fill distance of the design over S: no narrow peak farther than
+    that from every test can have left a trace in the data, whatever the model says.
+    """
+    U, E = to_unit(candidates, bounds), to_unit(X, bounds)
+    dist = np.sqrt(((U[:, None, :] - E[None, :, :]) ** 2).sum(axis=-1))
+    owner = np.argmin(dist, axis=1)
+    return dist[np.arange(len(U)), owner], owner
+
+
 def _hyperparameters(model: Kriging) -> dict:
     return {"theta": model.theta_.tolist(), "nugget": model.nugget_, "sigma2": model.sigma2_,
             "beta": model.beta_.tolist(), "log_likelihood": float(model.log_likelihood_)}
 
 
 def run_protocol(evaluate: Callable[[np.ndarray], np.ndarray], bounds: np.ndarray, *,
-                 n_init: int = 4, seed: int = 0, max_tests: int | None = None,
-                 stopping: str = "robust", tol: float = 0.01, **options) -> ProtocolResult:
+                 n_init: int | None = None, seed: int = 0, max_tests: int | None = None,
+                 stopping: str = "evidence", tol: float = 0.01, **options) -> ProtocolResult:
     """Run a whole campaign: `evaluate(x) -> y[J]` is one HS+CS test returning discrepancies.
 
     `options` are the keyword arguments of `SSTP` (objectives, kriging, n_candidates, ...).

@@ -16,8 +16,13 @@ from sstp_ros.report.mc_map import MCMap  # noqa: E402
 
 
 def figure5_convergence(history: list[dict], mc: MCMap, path: Path) -> Path:
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    for ax, (j, name) in zip(axes, enumerate(RESPONSE_NAMES), strict=True):
+    """Top: mu*_j against the number of HS tests. Bottom: what the stopping rule compares with
+    its limits at every iteration, so a stop can be read off the figure."""
+    fig = plt.figure(figsize=(16, 8))
+    grid = fig.add_gridspec(2, 12)
+    top = [fig.add_subplot(grid[0, 4 * j:4 * j + 4]) for j in range(3)]
+    bottom = [fig.add_subplot(grid[1, 3 * i:3 * i + 3]) for i in range(4)]
+    for ax, (j, name) in zip(top, enumerate(RESPONSE_NAMES), strict=True):
         pts = [(h["n_tests"], h["mu_star"][h["objectives"].index(j)])
                for h in history if j in h["objectives"]]
         if pts:
@@ -26,7 +31,35 @@ def figure5_convergence(history: list[dict], mc: MCMap, path: Path) -> Path:
         ax.axhline(mc.maximum(name)["value"] * SCALE[name], color="k", ls="--", label="MC max")
         ax.set(xlabel="number of HS tests", ylabel=LABELS[name], title=f"convergence: {name}")
         ax.legend()
+    stopping_panels(history, bottom)
     return _save(fig, path)
+
+
+def stopping_panels(history: list[dict], axes) -> None:
+    """max_j EI_j/mu*_j, max_j regret gap, max_j |LOO z| and the fill distance per iteration,
+    with their limits (a rule without a quantity leaves its panel empty)."""
+    if not history:
+        return
+    n = [h["n_tests"] for h in history]
+    limits = history[-1].get("limits", {"tol": 0.01})
+    panels = (("max_norm_ei", r"max$_j$ EI$_j/\mu^*_j$", "tol", True),
+              ("regret_gap", r"max$_j$ (max UCB $-$ max LCB$_{tested}$)$/\mu^*_j$", "gap_tol",
+               True),
+              ("loo_max_z", r"max$_j$ |LOO residual| / LOO std", "loo_z", False),
+              ("fill_distance", "fill distance of the tests (unit box)", "fill_tol", False))
+    for ax, (key, label, limit, log) in zip(axes, panels, strict=True):
+        if key not in history[-1]:
+            ax.set_visible(False)
+            continue
+        ax.plot(n, [np.max(h[key]) for h in history], "o-", label=label)
+        if limit in limits:
+            ax.axhline(limits[limit], color="r", ls="--", label=f"{limit} = {limits[limit]:g}")
+        for h in history:
+            if h.get("stop") == "criterion":
+                ax.axvline(h["n_tests"], color="k", ls=":", label="stop")
+        ax.set(xlabel="number of HS tests", yscale="log" if log else "linear",
+               title=f"{history[-1].get('rule', 'robust')} rule: {key}")
+        ax.legend(fontsize=7)
 
 
 def surrogate_map_figure(name: str, model, mc: MCMap, X: np.ndarray, path: Path) -> Path:
