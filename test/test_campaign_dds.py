@@ -29,7 +29,7 @@ def campaign_config(tmp_path_factory) -> Path:
     (d / "exp.yaml").write_text(yaml.safe_dump(exp))
     camp = yaml.safe_load((ROOT / "config/verification2.yaml").read_text())
     camp["experiment"] = "exp.yaml"
-    camp["protocol"].update(max_tests=6, min_tests=6, n_candidates=256)
+    camp["protocol"].update(n_init=4, max_tests=6, min_tests=6, n_candidates=256)
     camp["report"]["mc_grid"] = 6
     (d / "campaign.yaml").write_text(yaml.safe_dump(camp))
     return d / "campaign.yaml"

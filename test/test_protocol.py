@@ -52,7 +52,7 @@ def first_hit(Y, y_max, tol=0.01):
                                        ("goldstein_price", 0), ("goldstein_price", 7)])
 def test_default_robust_rule_reaches_1pct_regret_within_30_before_it_stops(name, seed):
     evaluate, bounds, y_max = problem(name)
-    res = run_protocol(evaluate, bounds, seed=seed)  # defaults only: no per-function settings
+    res = run_protocol(evaluate, bounds, seed=seed, stopping="robust")  # no per-function settings
     assert res.stop_reason == "criterion"
     assert 20 <= len(res.X) <= 40  # min_tests = 10 d; then 4 converged iterations
     hit = first_hit(res.Y, y_max)
@@ -80,11 +80,11 @@ def test_all_objectives_share_every_test_and_subsets_work():
         return np.array([np.exp(-np.sum((x - 0.2) ** 2) / 0.1), 1.0 + np.sin(3 * x[0]) * x[1]])
 
     bounds = np.array([[0.0, 1.0], [0.0, 1.0]])
-    both = run_protocol(evaluate, bounds, seed=0, max_tests=8)
+    both = run_protocol(evaluate, bounds, seed=0, max_tests=8, n_init=4)
     assert both.Y.shape == (8, 2) and set(both.models) == {0, 1}
-    assert all(len(h["mu_star"]) == 2 and h["chosen_j"] in (0, 1) for h in both.history)
-    only = run_protocol(evaluate, bounds, seed=0, max_tests=8, objectives=[1])
-    assert set(only.models) == {1} and all(h["chosen_j"] == 1 for h in only.history)
+    assert all(len(h["mu_star"]) == 2 and h["chosen_j"] in (0, 1, None) for h in both.history)
+    only = run_protocol(evaluate, bounds, seed=0, max_tests=8, n_init=4, objectives=[1])
+    assert set(only.models) == {1} and all(h["chosen_j"] in (1, None) for h in only.history)
     np.testing.assert_array_equal(both.X[:4], only.X[:4])  # same initial design
     assert not np.array_equal(both.X, only.X)
 
@@ -93,7 +93,8 @@ def test_no_duplicate_tests_with_noise_and_estimated_nugget():
     rng = np.random.default_rng(0)
     evaluate, bounds, _ = problem("branin")
     res = run_protocol(lambda x: evaluate(x) + rng.normal(0, 2.0, 1), bounds, seed=3,
-                       max_tests=14, kriging={"nugget": "estimate"}, min_distance=0.02)
+                       max_tests=14, kriging={"nugget": "estimate"}, min_distance=0.02,
+                       stopping="robust")  # the paper's acquisition: length scales up to 10
     U = (res.X - bounds[:, 0]) / np.ptp(bounds, axis=1)
     dist = np.linalg.norm(U[:, None] - U[None], axis=-1)[np.triu_indices(len(U), 1)]
     assert dist.min() >= 0.02
@@ -117,13 +118,14 @@ def test_ask_is_idempotent_and_serves_the_initial_design_first():
     bounds = np.array([[0.177, 0.607], [0.957, 3.098]])
     sstp = SSTP(bounds, seed=2)
     design = sstp.initial_design()
-    for i in range(4):
+    assert len(design) == 8  # 4 d for the evidence rule (the paper's 4 with stopping="paper")
+    for i in range(8):
         x = sstp.ask()
         np.testing.assert_array_equal(x, design[i])
         sstp.tell(x, [x[0] * x[1], x[0]])
     a, b = sstp.ask(), sstp.ask()
     np.testing.assert_array_equal(a, b)
-    assert len(sstp.history) == 1 and sstp.history[0]["n_tests"] == 4
+    assert len(sstp.history) == 1 and sstp.history[0]["n_tests"] == 8
     assert np.all((design >= bounds[:, 0]) & (design <= bounds[:, 1]))
     assert not np.array_equal(design, SSTP(bounds, seed=3).initial_design())
 

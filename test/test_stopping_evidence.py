@@ -1,0 +1,65 @@
+"""The evidence stopping rule: it never stops before its evidence holds, finds a needle on a face
+that the published rule misses, and a resumed campaign makes the same decisions."""
+
+import numpy as np
+import pytest
+
+from sstp_ros.protocol import SSTP, run_protocol
+
+BOX = np.array([[0.0, 2.0], [10.0, 14.0]])
+
+
+def needle_on_a_face(x):
+    """A narrow peak (width 0.1 of the box) centred on the face u0 = 1, a broad decoy at 0.7."""
+    u = (np.asarray(x) - BOX[:, 0]) / np.ptp(BOX, axis=1)
+    peak = np.exp(-np.sum((u - [1.0, 0.3]) ** 2) / (2 * 0.1**2))
+    decoy = 0.7 * np.exp(-np.sum((u - [0.25, 0.65]) ** 2) / (2 * 0.28**2))
+    return np.array([0.1 + peak + decoy])
+
+
+def _evidence_holds(h):
+    limits = h["limits"]
+    return (max(h["max_norm_ei"]) < limits["tol"] and max(h["regret_gap"]) < limits["gap_tol"]
+            and max(h["loo_max_z"]) < limits["loo_z"] and h["fill_distance"] <= limits["fill_tol"]
+            and h["n_tests"] >= limits["min_tests"])
+
+
+@pytest.fixture(scope="module")
+def seeded_run():
+    """The default (evidence) protocol on the needle, seed 0, within the issue's 30 tests."""
+    return run_protocol(needle_on_a_face, BOX, seed=0, max_tests=30)
+
+
+def test_rule_cannot_stop_before_its_evidence_holds(seeded_run):
+    res = seeded_run
+    assert res.stop_reason == "criterion"
+    held = [_evidence_holds(h) for h in res.history]
+    for i, h in enumerate(res.history):  # every recorded flag is the recorded quantity vs limit
+        assert all(h["evidence"].values()) == held[i]
+        p = h["limits"]["patience"]
+        assert (h["stop"] == "criterion") == (i >= p - 1 and all(held[i - p + 1:i + 1]))
+    # the paper rule, on the same trace, would have stopped where the evidence did not hold
+    first_paper = next(i for i, h in enumerate(res.history) if h["criterion_met"])
+    assert not held[first_paper]
+
+
+def test_needle_on_a_face_is_found_by_a_seeded_run_and_missed_by_the_paper_rule(seeded_run):
+    top = needle_on_a_face(BOX[:, 0] + [1.0, 0.3] * np.ptp(BOX, axis=1))[0]
+    assert seeded_run.Y[:, 0].max() >= top - 0.01 * (top - 0.1)  # 1 % of the range
+    old = run_protocol(needle_on_a_face, BOX, seed=0, stopping="paper", max_tests=30)
+    assert old.Y[:, 0].max() < top - 0.1 * (top - 0.1)  # stopped on the decoy
+
+
+def test_resume_gives_the_same_decisions():
+    opts = {"seed": 3, "min_tests": 24, "n_candidates": 512}
+    full = run_protocol(needle_on_a_face, BOX, max_tests=24, **opts)
+    part = run_protocol(needle_on_a_face, BOX, max_tests=16, **opts)
+    np.testing.assert_array_equal(part.X, full.X[:16])
+    sstp = SSTP.from_state(part.X, part.Y, part.history, bounds=BOX, max_tests=24, **opts)
+    while (x := sstp.ask()) is not None:
+        sstp.tell(x, needle_on_a_face(x))
+    np.testing.assert_array_equal(sstp.X, full.X)
+    assert [h["step"] for h in sstp.history] == [h["step"] for h in full.history]
+    assert {h["step"] for h in full.history} > {"ei"}  # evidence steps were taken and replayed
+    for a, b in zip(sstp.history, full.history, strict=True):
+        assert a["evidence_streak"] == b["evidence_streak"] and a["stop"] == b["stop"]
