@@ -10,7 +10,7 @@ protocol:
   patience: 2                       # the evidence must hold on this many iterations
   gap_tol: 0.05                     # (max UCB - max LCB of the tests) / mu* below this
   loo_z: 3.0                        # every |LOO residual| / LOO std below this
-  fill_tol: 0.2                     # every point of the box within this of a test (unit box)
+  fill_tol: 0.3                     # every point of the box within this of a test (unit box)
   objectives: [peak_du]
   discrepancy: absolute             # or: relative
   n_candidates: 4096

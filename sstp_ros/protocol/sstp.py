@@ -55,15 +55,16 @@ class SSTP:
     bounds : (d, 2) box of the ground-motion parameters.
     n_init : size of the scrambled-Sobol' initial design (the paper uses 4; "evidence": 4 d).
     seed : seeds the initial design, each iteration's candidate set and the Kriging multistarts.
-    stopping : "evidence" (default) stops when EI/mu* < tol, the confidence-bound regret gap
-        (max UCB over the box minus max LCB over the tested points, over |mu*|, Makarova et al.
-        2022) is below `gap_tol` and every leave-one-out standardised residual is within
-        `loo_z` (Jones et al. 1998), for every objective, on `patience` consecutive iterations,
-        after at least `min_tests` tests. "paper" stops the first time max_{j,x} EI_j/mu*_j <
-        tol, exactly as published; "robust" (the previous default) needs EI/mu* < `robust_tol`
-        on `patience` iterations and `min_tests` tests. A surrogate fitted to few points can be
-        confidently wrong: EI alone stops on a broad decoy next to a narrow peak no test has
-        come near (docs/protocol.md has the measurements).
+    stopping : "evidence" (default) stops when, for every objective, EI/mu* < tol, the
+        confidence-bound regret gap (max UCB over S minus max LCB over the tested points, over
+        |mu*|, Makarova et al. 2022) is below `gap_tol`, every leave-one-out standardised
+        residual is within `loo_z` (Jones et al. 1998) and every candidate lies within
+        `fill_tol` of a test, on `patience` consecutive iterations after `min_tests` tests;
+        once EI is spent it tests where that evidence is missing. "paper" stops the first time
+        max_{j,x} EI_j/mu*_j < tol, exactly as published; "robust" (the previous default) needs
+        EI/mu* < `robust_tol` on `patience` iterations and `min_tests` tests. A surrogate fitted
+        to few points can be confidently wrong: EI alone stops on a broad decoy next to a
+        narrow peak no test has come near (docs/protocol.md has the measurements).
     tol : the EI/mu* threshold (paper: 0.01).
     robust_tol : the EI/mu* threshold of the robust rule (default 0.4 tol).
     patience : consecutive iterations the rule must hold (robust: 4, evidence: 2).
