@@ -193,12 +193,12 @@ def main() -> None:
     jobs = [(n, rule, s, args.budget) for n in names for rule in args.rules for s in range(seeds)]
     t0 = time.perf_counter()
     rows = []
-    with Pool(min(args.workers, 2)) as pool:
-        for out in pool.imap_unordered(run_one, jobs):
+    with Pool(min(args.workers, 2)) as pool, open(args.out or os.devnull, "w") as log:
+        for out in pool.imap_unordered(run_one, jobs):  # --out: one line per run as it ends
             rows.extend(out)
+            log.write("".join(json.dumps(r) + "\n" for r in out))
+            log.flush()
     wall = time.perf_counter() - t0
-    if args.out:
-        Path(args.out).write_text("".join(json.dumps(r) + "\n" for r in rows))
     print(f"{len(names)} problems x {seeds} seeds, budget {args.budget}, "
           f"{min(args.workers, 2)} workers: {wall:.0f} s wall, load {os.getloadavg()[0]:.1f}")
     print("\n".join(summarise(rows)))
