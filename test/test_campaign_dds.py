@@ -174,7 +174,7 @@ def test_real_time_campaign_runs_on_the_servo_clock(campaign_config, ros_env_var
     """`--time-scale 1`: the emulated PS's servo clock paces every test, and campaign.json
     keeps each test's servo figures."""
     camp = yaml.safe_load(campaign_config.read_text())
-    camp["protocol"].update(max_tests=5, min_tests=5)
+    camp["protocol"].update(max_tests=5, min_tests=5)  # n_init 4, as above
     config = campaign_config.parent / "campaign_rt.yaml"
     config.write_text(yaml.safe_dump(camp))
     out = tmp_path / "rt"

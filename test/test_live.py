@@ -105,7 +105,7 @@ def test_campaign_view_one_surrogate_image_per_refit_live_and_in_the_bags(ros_en
     (tmp_path / "exp.yaml").write_text(yaml.safe_dump(exp))
     camp = yaml.safe_load((DEFAULT_EXPERIMENT.parent / "verification2.yaml").read_text())
     camp["experiment"] = "exp.yaml"
-    camp["protocol"].update(max_tests=6, min_tests=6, n_candidates=256)
+    camp["protocol"].update(n_init=4, max_tests=6, min_tests=6, n_candidates=256)
     camp["report"].update(mc_grid=5, figures=False)
     (tmp_path / "campaign.yaml").write_text(yaml.safe_dump(camp))
     port, out = free_port(), tmp_path / "run"

@@ -23,7 +23,8 @@ LOG10_EI_FLOOR = -8.0  # colour scale floor of log10(EI/mu*)
 
 def stopping_quantity(entry: dict) -> float:
     """The number the stopping rule compares with its threshold, from one protocol history
-    entry: today max over j and x of EI_j/mu*_j (``docs/protocol.md``)."""
+    entry: max over j and x of EI_j/mu*_j, the one quantity every rule has (the evidence rule
+    also needs the regret gap, LOO residuals and fill distance: ``campaign_state``)."""
     return float(max(entry["max_norm_ei"]))
 
 
@@ -58,10 +59,16 @@ def campaign_state(campaign) -> dict:
         max_norm_ei=dict(zip(names, entry["max_norm_ei"], strict=True)),
         stopping_quantity=stopping_quantity(entry),
         next=(None if entry["chosen_x"] is None else
-              {"vp": entry["chosen_x"][0], "tp": entry["chosen_x"][1],
-               "objective": RESPONSE_NAMES[entry["chosen_j"]]}),
+              {"vp": entry["chosen_x"][0], "tp": entry["chosen_x"][1], "step": entry["step"],
+               "objective": (None if entry["chosen_j"] is None
+                             else RESPONSE_NAMES[entry["chosen_j"]])}),
         stop=entry["stop"],
     )
+    if "evidence" in entry:  # the evidence rule's other quantities and which of them hold
+        state.update(regret_gap=dict(zip(names, entry["regret_gap"], strict=True)),
+                     loo_max_z=dict(zip(names, entry["loo_max_z"], strict=True)),
+                     fill_distance=entry["fill_distance"], evidence=entry["evidence"],
+                     evidence_streak=entry["evidence_streak"], limits=entry["limits"])
     return state
 
 
