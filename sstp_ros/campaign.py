@@ -29,6 +29,7 @@ from sstp_ros.config import (
 from sstp_ros.physics.responses import RESPONSE_NAMES
 from sstp_ros.physics.simulate import simulate
 from sstp_ros.protocol import SSTP
+from sstp_ros.protocol.sstp import initial_design_size
 
 
 class IncompleteRecord(RuntimeError):
@@ -97,7 +98,14 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, ExperimentConfig]:
     except ValidationError as exc:
         raise ConfigError(format_validation_error(path, exc)) from None
     exp = Path(ccfg.experiment)
-    return ccfg, load_experiment(exp if exp.is_absolute() else path.parent / exp)
+    ecfg = load_experiment(exp if exp.is_absolute() else path.parent / exp)
+    p = ccfg.protocol
+    n_init = initial_design_size(p.stopping, p.n_init, d=2)  # the pulse's (Vp, Tp)
+    if p.max_tests < n_init:
+        default = "" if p.n_init is not None else f" (the {p.stopping} rule's default)"
+        raise ConfigError(f"{path}: protocol.max_tests = {p.max_tests} is smaller than the "
+                          f"initial design, protocol.n_init = {n_init}{default}")
+    return ccfg, ecfg
 
 
 def noise_seed(campaign_seed: int, test_id: int) -> int:

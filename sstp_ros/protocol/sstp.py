@@ -47,6 +47,13 @@ class ProtocolResult:
                 for j, i in enumerate(np.argmax(self.Y, axis=0))}
 
 
+def initial_design_size(stopping: str, n_init: int | None, d: int) -> int:
+    """The initial design of a rule: `n_init` if given, else the rule's own (paper and
+    robust: 4, as published), else 4 d."""
+    n_init = RULE_DEFAULTS[stopping]["n_init"] if n_init is None else n_init
+    return 4 * d if n_init is None else int(n_init)
+
+
 class SSTP:
     """Steppable SSTP: `ask()` the next test (None once stopped), run it, `tell(x, y)`.
 
@@ -120,11 +127,11 @@ class SSTP:
         self.bounds = as_bounds(bounds)
         d = len(self.bounds)
         rule = RULE_DEFAULTS[stopping]
-        n_init = rule["n_init"] if n_init is None else n_init
-        n_init = 4 * d if n_init is None else int(n_init)
+        n_init = initial_design_size(stopping, n_init, d)
         self.max_tests = 40 if max_tests is None else int(max_tests)
         if n_init < 2 or self.max_tests < n_init:
-            raise ValueError("need n_init >= 2 and max_tests >= n_init")
+            raise ValueError(f"need n_init >= 2 and max_tests >= n_init, got n_init = {n_init}"
+                             f", max_tests = {self.max_tests}")
         self.n_init, self.seed, self.stopping, self.tol = n_init, int(seed), stopping, tol
         self.objectives = None if objectives is None else [int(j) for j in objectives]
         self.min_tests = 10 * d if min_tests is None else int(min_tests)
@@ -134,7 +141,7 @@ class SSTP:
         if not 0 < self.robust_tol <= tol:
             raise ValueError("need 0 < robust_tol <= tol")
         self.gap_tol, self.kappa, self.loo_z = float(gap_tol), float(kappa), float(loo_z)
-        self.fill_tol = 0.1 * np.sqrt(2 * d) if fill_tol is None else float(fill_tol)
+        self.fill_tol = float(0.1 * np.sqrt(2 * d)) if fill_tol is None else float(fill_tol)
         self.boundary = rule["boundary"] if boundary is None else bool(boundary)
         self.explore_every = int(rule["explore_every"] if explore_every is None
                                  else explore_every)
@@ -229,8 +236,10 @@ class SSTP:
         robust_met = bool(log_ei[k] < np.log(self.robust_tol))
         streak = (previous["streak"] + 1 if previous else 1) if robust_met else 0
         loo_max = [float(np.max(z)) for z in loo]
-        evidence = {"ei": met, "gap": max(gaps) < self.gap_tol, "loo": max(loo_max) < self.loo_z,
-                    "fill": float(np.max(fill)) <= self.fill_tol, "min_tests": n >= self.min_tests}
+        evidence = {"ei": met, "gap": bool(max(gaps) < self.gap_tol),
+                    "loo": bool(max(loo_max) < self.loo_z),
+                    "fill": bool(np.max(fill) <= self.fill_tol),
+                    "min_tests": bool(n >= self.min_tests)}
         evidence_met = all(evidence.values())
         evidence_streak = ((previous.get("evidence_streak", 0) + 1 if previous else 1)
                            if evidence_met else 0)

@@ -88,6 +88,7 @@ BAD_CAMPAIGNS = {
     "wrong_type": ({"max_tests": "many"}, "protocol.max_tests"),
     "out_of_range": ({"n_init": 1}, "protocol.n_init"),
     "bad_objective": ({"objectives": ["peak_v"]}, "protocol.objectives"),
+    "budget_below_design": ({"max_tests": 6}, "protocol.max_tests = 6"),
 }
 
 

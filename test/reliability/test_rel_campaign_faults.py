@@ -36,7 +36,7 @@ def campaign_config(tmp_path) -> Path:
     (tmp_path / "exp.yaml").write_text(yaml.safe_dump(exp))
     camp = yaml.safe_load((ROOT / "config/verification2.yaml").read_text())
     camp["experiment"] = "exp.yaml"
-    camp["protocol"].update(max_tests=N_TESTS, min_tests=N_TESTS, n_candidates=256)
+    camp["protocol"].update(n_init=4, max_tests=N_TESTS, min_tests=N_TESTS, n_candidates=256)
     camp["report"]["mc_grid"] = 6
     camp["hs"]["max_retries"] = 2
     (tmp_path / "campaign.yaml").write_text(yaml.safe_dump(camp))
