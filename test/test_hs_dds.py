@@ -119,8 +119,12 @@ def test_killing_ps_mid_test_aborts_within_watchdog(ros_env_vars, tmp_path):
         killed_at.append(time.monotonic())
         os.kill(pids["ps"], signal.SIGKILL)
 
-    rc, out, err = hs_test(ros_env_vars, tmp_path, "--vp", str(VP), "--tp", str(TP),
-                           "--watchdog-timeout", "0.1", while_running=kill_ps_mid_test)
+    # 60 s of record (60000 lock-step steps): still running at the kill, however fast the
+    # loop (20 s was over before 5 s once lock-step ran pinned, ~4500 steps/s)
+    config = experiment(tmp_path, simulation={"duration": 60.0})
+    rc, out, err = hs_test(ros_env_vars, tmp_path, "--config", str(config), "--vp", str(VP),
+                           "--tp", str(TP), "--watchdog-timeout", "0.1",
+                           while_running=kill_ps_mid_test)
     assert rc == 1
     assert not out["ok"] and "PS lost" in out["reason"], out["reason"]
     assert "ps process exited" in out["reason"] and "PS lost" in err
