@@ -107,7 +107,8 @@ def test_loopback_refuses_unsafe_commands_and_holds(ros_env_vars, tmp_path, bad)
         target, names = {"nan": (math.nan, ["act1"]), "stroke": (1.0, ["act1"]),
                          "name": (0.0, ["other"])}[bad]
         deadline = time.monotonic() + 15.0
-        while client.ps_state() == "active" and time.monotonic() < deadline:
+        while client.ps_state() != "inactive" and time.monotonic() < deadline:  # via
+            # "deactivating": the trip's transition runs on the PS's own thread
             pub.publish(c.make_joint_state(names, [target], stamp=c.step_stamp(1, 10**6)))
             client.executor.spin_once(timeout_sec=0.1)
         assert client.ps_state() == "inactive", ps.log()

@@ -130,8 +130,11 @@ def test_campaign_view_one_surrogate_image_per_refit_live_and_in_the_bags(ros_en
     # published before every attempt of a test (a retry under load repeats it), and at the end
     attempts = [1 + sum(f["id"] == t["id"] for f in record["failed"]) for t in tests]
     states = [json.loads(_string(p)) for _t, p in viewer.messages[c.CAMPAIGN_TOPIC]]
-    assert [s["n_tests"] for s in states] == [
-        t["id"] for t, k in zip(tests, attempts, strict=True) for _ in range(k)] + [n_tests]
+    expected = [t["id"] for t, k in zip(tests, attempts, strict=True) for _ in range(k)]
+    got = [s["n_tests"] for s in states]
+    # test 0's state goes out as /sstp/campaign first appears: the viewer may subscribe to the
+    # new channel just after it (seen on an idle machine); every later state must arrive
+    assert got in (expected + [n_tests], expected[1:] + [n_tests]), got
     assert all(("stopping_quantity" in s) == (s["n_tests"] >= n_init) for s in states)
     assert states[-1]["stop"] == "budget" and states[-1]["next"] is None
     for name in ("peak_du", "peak_r", "energy"):
