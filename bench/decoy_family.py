@@ -2,10 +2,12 @@
 family of narrow-peak-plus-decoy functions and on four standard test functions.
 
 Run: python bench/decoy_family.py [--quick] [--seeds 10] [--workers 2] [--rules ...] [--out F]
-(prints figures, asserts nothing). Success = the best tested value is within 1 % of the
-function's range of its maximum when the campaign stops, within `--budget` (30) tests.
+[--functions 50] [--first 0] [--dims 2 3] [--options JSON] [--no-standard] (prints figures,
+asserts nothing). Success = the best tested value is within 1 % of the function's range of its
+maximum when the campaign stops, within `--budget` (30) tests. Last, how close a maximin design
+of `--budget` tests comes to each generated peak: what exploring alone could reach.
 
-The family (`family()`, seeded, >= 50 functions, 2-D and 3-D): on a random box with random
+The family (`family_spec(i)`, seeded, >= 50 functions, 2-D and 3-D): on a random box with random
 scales, y = scale (base + peak + h decoy) > 0 with
   - a narrow Gaussian main peak exp(-|u - c|^2 / (2 w^2)) (u in the unit box, w = 0.05-0.13),
     centred on a face, near a corner (within 0.08 of it per axis) or inside (an interior
@@ -30,15 +32,18 @@ import time
 from multiprocessing import Pool
 from pathlib import Path
 
-import numpy as np
-from scipy.optimize import minimize
+# One BLAS thread per worker on 2 cores: set before numpy loads OpenBLAS, or every forked
+# worker runs two threads and the benchmark takes ~5x longer.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import numpy as np  # noqa: E402
+from scipy.optimize import minimize  # noqa: E402
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread per worker on 2 cores
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
 from test_protocol import PROBLEMS  # noqa: E402
 
-from sstp_ros.protocol import run_protocol  # noqa: E402
+from sstp_ros.protocol import SSTP, run_protocol  # noqa: E402
 from sstp_ros.protocol.design import from_unit, sample_unit, to_unit  # noqa: E402
+from sstp_ros.protocol.sstp import maximin_design, nearest_tested  # noqa: E402
 
 KINDS = ("face", "corner", "interior")
 RULES = {"evidence": {"stopping": "evidence"}, "robust": {"stopping": "robust"}}
@@ -135,12 +140,13 @@ def _paper_stop(history: list[dict], n_total: int) -> int:
     return next((h["n_tests"] for h in history if h["criterion_met"]), n_total)
 
 
-def run_one(job: tuple[str, str, int, int]) -> dict:
+def run_one(job: tuple[str, str, int, int, dict]) -> dict:
     """One campaign; for the robust rule, also the paper rule's decision on the same trace."""
-    name, rule, seed, budget = job
+    name, rule, seed, budget, options = job
     prob = Problem(name)
     t0 = time.perf_counter()
-    res = run_protocol(prob, prob.bounds, seed=seed, max_tests=budget, **RULES[rule])
+    res = run_protocol(prob, prob.bounds, seed=seed, max_tests=budget,
+                       **{**RULES[rule], **options})
     hit = prob.first_hit(res.Y)
     out = [{"problem": name, "rule": rule, "seed": seed, "n_tests": len(res.X),
             "stop": res.stop_reason, "hit": hit, "wall_s": time.perf_counter() - t0}]
@@ -175,11 +181,41 @@ def summarise(rows: list[dict]) -> list[str]:
     return lines
 
 
+def coverage(names: list[str], n_tests: int) -> list[str]:
+    """How close an n_tests-point maximin design (faces and corners included) comes to each
+    generated peak, in peak widths: a peak no test comes within ~1.5 widths of leaves no trace
+    to climb, so this is roughly the best success a campaign that spends every test on
+    exploring could reach (one good design, not a bound over all designs)."""
+    lines = [f"coverage of a {n_tests}-test maximin design: share of peaks with a test within"
+             " 1 / 1.5 / 2 widths"]
+    rows = {}
+    for name in names:
+        if name in STANDARD:
+            continue
+        s = family_spec(int(name.rsplit("_", 1)[1]))
+        box = np.array(s["bounds"])
+        sstp = SSTP(box, seed=0, n_init=2)
+        X = maximin_design(from_unit(np.full(s["d"], 0.5), box)[0], sstp.candidates(0),
+                           n_tests, box)
+        dist, _ = nearest_tested(from_unit(np.array([s["c"]]), box), X, box)
+        rows.setdefault(f"{s['kind']}, {s['d']}-D", []).append(dist[0] / s["w"])
+        rows.setdefault(f"all {s['d']}-D", []).append(dist[0] / s["w"])
+    for g, r in sorted(rows.items()):
+        r = np.array(r)
+        lines.append(f"  {g:<16} {len(r):3d} functions: "
+                     + " / ".join(f"{100 * np.mean(r <= k):3.0f} %" for k in (1.0, 1.5, 2.0)))
+    return lines
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="12 functions, 3 seeds (development)")
     p.add_argument("--seeds", type=int, default=10)
-    p.add_argument("--functions", type=int, default=50)
+    p.add_argument("--functions", type=int, default=50, help="family functions 0 .. N-1")
+    p.add_argument("--first", type=int, default=0, help="skip family functions below this")
+    p.add_argument("--dims", type=int, nargs="+", default=[2, 3], help="family dimensions")
+    p.add_argument("--options", type=json.loads, default={},
+                   help='SSTP keywords for every rule, as JSON: \'{"resolution": 0}\'')
     p.add_argument("--budget", type=int, default=30)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--rules", nargs="+", default=list(RULES), choices=list(RULES))
@@ -187,10 +223,12 @@ def main() -> None:
     p.add_argument("--out", help="write every run as JSON lines here")
     args = p.parse_args()
     n_fun, seeds = (12, 3) if args.quick else (args.functions, args.seeds)
-    names = [family_spec(i)["name"] for i in range(n_fun)]
+    names = [family_spec(i)["name"] for i in range(args.first, n_fun)
+             if family_spec(i)["d"] in args.dims]
     if not args.no_standard:
         names += list(STANDARD)
-    jobs = [(n, rule, s, args.budget) for n in names for rule in args.rules for s in range(seeds)]
+    jobs = [(n, rule, s, args.budget, args.options)
+            for n in names for rule in args.rules for s in range(seeds)]
     t0 = time.perf_counter()
     rows = []
     with Pool(min(args.workers, 2)) as pool, open(args.out or os.devnull, "w") as log:
@@ -199,9 +237,10 @@ def main() -> None:
             log.write("".join(json.dumps(r) + "\n" for r in out))
             log.flush()
     wall = time.perf_counter() - t0
-    print(f"{len(names)} problems x {seeds} seeds, budget {args.budget}, "
+    print(f"{len(names)} problems x {seeds} seeds, budget {args.budget}, options {args.options}, "
           f"{min(args.workers, 2)} workers: {wall:.0f} s wall, load {os.getloadavg()[0]:.1f}")
     print("\n".join(summarise(rows)))
+    print("\n".join(coverage(names, args.budget)))
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 # Verification #1 of the paper: one discrepancy (energy) drives the search alone (j_max = 1).
 experiment: structure_2dof.yaml     # structure, specimen, actuator, noise, bounds
 protocol:
-  n_init: 8                         # Sobol' initial design (4 d; the paper: 4)
+  n_init: 8                         # initial design size (4 d; the paper: 4)
+  design: sobol                     # scrambled Sobol' (the engine's default: maximin)
   seed: 0
   stopping: evidence                # or: robust (previous default), paper (as published)
   tol: 0.01
@@ -11,6 +12,8 @@ protocol:
   gap_tol: 0.05                     # (max UCB - max LCB of the tests) / mu* below this
   loo_z: 3.0                        # every |LOO residual| / LOO std below this
   fill_tol: 0.3                     # every point of the box within this of a test (unit box)
+  resolution: 0                     # no climb steps: lab noise makes them chase noise
+                                    # (docs/protocol.md); the engine's default: 0.1
   objectives: [energy]
   discrepancy: absolute             # or: relative
   n_candidates: 4096

@@ -62,9 +62,11 @@ class ProtocolConfig(StrictModel):
     kappa: Annotated[float, Field(gt=0)] = 2.0  # evidence: UCB/LCB = mu +- kappa sigma
     loo_z: Annotated[float, Field(gt=0)] = 3.0  # evidence: bound on |LOO residual| / LOO std
     fill_tol: Annotated[float, Field(gt=0)] | None = None  # evidence: fill distance, unit box
+    design: Literal["maximin", "sobol"] | None = None  # initial design (evidence: maximin)
     boundary: bool | None = None  # corners and faces in the candidate set
     explore_every: Annotated[int, Field(ge=0)] | None = None  # every k-th test: farthest point
     theta_max: Annotated[float, Field(gt=0)] | None = None  # Kriging length-scale cap
+    resolution: Annotated[float, Field(ge=0)] | None = None  # evidence: climb scale, 0 = off
     objectives: Annotated[list[Response], Field(min_length=1)] = list(RESPONSE_NAMES)
     discrepancy: Literal["absolute", "relative"] = "absolute"
     n_candidates: Annotated[int, Field(ge=16)] = 4096
@@ -172,9 +174,9 @@ class Campaign:
             self.bounds, n_init=p.n_init, seed=p.seed, stopping=p.stopping, tol=p.tol,
             max_tests=p.max_tests, min_tests=p.min_tests, patience=p.patience,
             robust_tol=p.robust_tol, gap_tol=p.gap_tol, kappa=p.kappa, loo_z=p.loo_z,
-            fill_tol=p.fill_tol,
+            fill_tol=p.fill_tol, design=p.design,
             boundary=p.boundary, explore_every=p.explore_every, theta_max=p.theta_max,
-            objectives=[RESPONSE_NAMES.index(o) for o in p.objectives],
+            resolution=p.resolution, objectives=[RESPONSE_NAMES.index(o) for o in p.objectives],
             n_candidates=p.n_candidates, sampler=p.sampler,
         )
         self.tests: list[dict] = []

@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 
 from sstp_ros.protocol import SSTP, run_protocol
+from sstp_ros.protocol.refinement import data_local_maxima
+from sstp_ros.protocol.sstp import nearest_tested
 
 BOX = np.array([[0.0, 2.0], [10.0, 14.0]])
 
@@ -21,13 +23,15 @@ def _evidence_holds(h):
     limits = h["limits"]
     return (max(h["max_norm_ei"]) < limits["tol"] and max(h["regret_gap"]) < limits["gap_tol"]
             and max(h["loo_max_z"]) < limits["loo_z"] and h["fill_distance"] <= limits["fill_tol"]
+            and max(max(c, default=-np.inf) for c in h["local_maxima_log_ei"])
+            < np.log(limits["tol"])
             and h["n_tests"] >= limits["min_tests"])
 
 
 @pytest.fixture(scope="module")
 def seeded_run():
-    """The default (evidence) protocol on the needle, seed 0, within the issue's 30 tests."""
-    return run_protocol(needle_on_a_face, BOX, seed=0, max_tests=30)
+    """The default (evidence) protocol on the needle, seed 0, with the default budget (40)."""
+    return run_protocol(needle_on_a_face, BOX, seed=0)
 
 
 def test_rule_cannot_stop_before_its_evidence_holds(seeded_run):
@@ -45,7 +49,7 @@ def test_rule_cannot_stop_before_its_evidence_holds(seeded_run):
 
 def test_needle_on_a_face_is_found_by_a_seeded_run_and_missed_by_the_paper_rule(seeded_run):
     top = needle_on_a_face(BOX[:, 0] + [1.0, 0.3] * np.ptp(BOX, axis=1))[0]
-    assert seeded_run.Y[:, 0].max() >= top - 0.01 * (top - 0.1)  # 1 % of the range
+    assert seeded_run.Y[:30, 0].max() >= top - 0.01 * (top - 0.1)  # 1 % of the range, 30 tests
     old = run_protocol(needle_on_a_face, BOX, seed=0, stopping="paper", max_tests=30)
     assert old.Y[:, 0].max() < top - 0.1 * (top - 0.1)  # stopped on the decoy
 
@@ -60,6 +64,41 @@ def test_resume_gives_the_same_decisions():
         sstp.tell(x, needle_on_a_face(x))
     np.testing.assert_array_equal(sstp.X, full.X)
     assert [h["step"] for h in sstp.history] == [h["step"] for h in full.history]
-    assert {h["step"] for h in full.history} > {"ei"}  # evidence steps were taken and replayed
+    assert {h["step"] for h in full.history} > {"ei", "climb"}  # evidence steps, replayed
     for a, b in zip(sstp.history, full.history, strict=True):
         assert a["evidence_streak"] == b["evidence_streak"] and a["stop"] == b["stop"]
+
+
+def test_initial_design_is_maximin_over_faces_and_corners():
+    """The evidence rule's initial design reaches the faces (Sobol' points never do) and
+    leaves no region of the box farther from a test than the published Sobol' design."""
+    grid = np.array(np.meshgrid(np.linspace(0, 1, 41), np.linspace(0, 1, 41))).reshape(2, -1).T
+    grid = BOX[:, 0] + grid * np.ptp(BOX, axis=1)
+    fills = {}
+    for kind in ("maximin", "sobol"):
+        design = SSTP(BOX, seed=0, design=kind).initial_design()
+        assert design.shape == (8, 2)
+        fills[kind] = nearest_tested(grid, design, BOX)[0].max()
+        on_face = np.isclose(design, BOX[:, 0]) | np.isclose(design, BOX[:, 1])
+        assert on_face.any(axis=1).sum() >= (4 if kind == "maximin" else 0)
+    assert fills["maximin"] < fills["sobol"]
+
+
+def test_data_local_maxima():
+    U = np.array([[0.0], [0.2], [0.4], [0.6], [0.8], [1.0]])
+    y = np.array([1.0, 2.0, 1.0, 0.5, 3.0, 2.5])
+    assert data_local_maxima(U, y, k=2).tolist() == [1, 4]
+
+
+@pytest.mark.parametrize("d", [1, 2, 3, 4])
+def test_every_dimension_from_1_to_4_runs_and_records_its_evidence(d):
+    box = np.column_stack([np.zeros(d), np.arange(1.0, d + 1)])
+
+    def bump(x):
+        u = x / box[:, 1]
+        return np.array([np.exp(-np.sum((u - 0.3) ** 2) / 0.05) + 0.1 * u.sum()])
+
+    res = run_protocol(bump, box, seed=1, max_tests=4 * d + 3, n_candidates=256)
+    assert len(res.X) == 4 * d + 3 and np.all(np.clip(res.X, box[:, 0], box[:, 1]) == res.X)
+    assert all({"ei", "climbed", "gap", "loo", "fill"} <= set(h["evidence"]) for h in res.history)
+    assert {h["step"] for h in res.history} <= {"ei", "climb", "explore", "ucb", "loo"}

@@ -16,16 +16,21 @@ import numpy as np
 from .acquisition import maximise_ei
 from .design import SAMPLERS, as_bounds, from_unit, sample, sample_unit, to_unit
 from .kriging import Kriging
+from .refinement import local_steps
 
 STOPPING_RULES = ("evidence", "robust", "paper")
+DESIGNS = ("maximin", "sobol")
 
 #: The acquisition each rule was measured with (docs/protocol.md); an argument left at None
 #: takes its rule's value. "paper" and "robust" keep the published protocol (4 Sobol' tests, EI
 #: over Sobol' candidates, length scales up to 10 box widths); "evidence" explores first.
 RULE_DEFAULTS = {
-    "paper": {"n_init": 4, "boundary": False, "explore_every": 0, "theta_max": 10.0},
-    "robust": {"n_init": 4, "boundary": False, "explore_every": 0, "theta_max": 10.0},
-    "evidence": {"n_init": None, "boundary": True, "explore_every": 0, "theta_max": 1.0},
+    "paper": {"n_init": 4, "design": "sobol", "boundary": False, "explore_every": 0,
+              "theta_max": 10.0, "resolution": None},
+    "robust": {"n_init": 4, "design": "sobol", "boundary": False, "explore_every": 0,
+               "theta_max": 10.0, "resolution": None},
+    "evidence": {"n_init": None, "design": "maximin", "boundary": True, "explore_every": 0,
+                 "theta_max": 1.0, "resolution": 0.1},
 }
 
 
@@ -60,15 +65,17 @@ class SSTP:
     Parameters
     ----------
     bounds : (d, 2) box of the ground-motion parameters.
-    n_init : size of the scrambled-Sobol' initial design (the paper uses 4; "evidence": 4 d).
+    n_init : size of the initial design (the paper uses 4; "evidence": 4 d).
     seed : seeds the initial design, each iteration's candidate set and the Kriging multistarts.
-    stopping : "evidence" (default) stops when, for every objective, EI/mu* < tol, the
+    stopping : "evidence" (default) stops when, for every objective, EI/mu* < tol, every local
+        maximum of the data is climbed (local EI below tol, see `resolution`), the
         confidence-bound regret gap (max UCB over S minus max LCB over the tested points, over
         |mu*|, Makarova et al. 2022) is below `gap_tol`, every leave-one-out standardised
         residual is within `loo_z` (Jones et al. 1998) and every candidate lies within
         `fill_tol` of a test, on `patience` consecutive iterations after `min_tests` tests;
-        once EI is spent it tests where that evidence is missing. "paper" stops the first time
-        max_{j,x} EI_j/mu*_j < tol, exactly as published; "robust" (the previous default) needs
+        once EI is spent it tests where that evidence is missing (climb first, then explore).
+        "paper" stops the first time max_{j,x} EI_j/mu*_j < tol, exactly as published;
+        "robust" (the previous default) needs
         EI/mu* < `robust_tol` on `patience` iterations and `min_tests` tests. A surrogate fitted
         to few points can be confidently wrong: EI alone stops on a broad decoy next to a
         narrow peak no test has come near (docs/protocol.md has the measurements).
@@ -82,10 +89,16 @@ class SSTP:
     loo_z : bound on |LOO residual| / LOO std at every tested point.
     fill_tol : bound on the fill distance (unit box) of the tests over S (default 0.1 sqrt(2 d):
         0.2 for (Vp, Tp)).
+    design : the initial design, "maximin" (evidence) or "sobol" (paper, robust); see
+        `initial_design`.
     boundary : add the 2^d corners and points on the 2 d faces to the candidate set S.
     explore_every : every k-th iteration after the initial design tests the candidate farthest
         from every tested point (unit box) instead of the EI maximiser (0: never).
     theta_max : upper bound of the Kriging length scales (unit-box widths).
+    resolution : the narrowest feature (unit box) the evidence rule looks for: a second Kriging
+        with length scales <= resolution asks, around every test higher than its 2 d nearest
+        tests, how much the function could rise within 2 resolution of it (EI relative to that
+        test, over |mu*|); None or 0: off (paper, robust).
     objectives : indices j of the responses that drive the search (default: all); the paper's
         Verification #1 runs each discrepancy alone.
     n_candidates, sampler : size and kind ("sobol", "lhs", "random") of the candidate set S.
@@ -102,6 +115,7 @@ class SSTP:
         stopping: str = "evidence",
         tol: float = 0.01,
         *,
+        design: str | None = None,
         max_tests: int | None = None,
         objectives: list[int] | None = None,
         min_tests: int | None = None,
@@ -114,6 +128,7 @@ class SSTP:
         boundary: bool | None = None,
         explore_every: int | None = None,
         theta_max: float | None = None,
+        resolution: float | None = None,
         n_candidates: int = 4096,
         sampler: str = "sobol",
         n_refine: int = 3,
@@ -143,12 +158,18 @@ class SSTP:
         self.gap_tol, self.kappa, self.loo_z = float(gap_tol), float(kappa), float(loo_z)
         self.fill_tol = float(0.1 * np.sqrt(2 * d)) if fill_tol is None else float(fill_tol)
         self.boundary = rule["boundary"] if boundary is None else bool(boundary)
+        self.design = rule["design"] if design is None else design
+        if self.design not in DESIGNS:
+            raise ValueError(f"design must be one of {DESIGNS}, got {self.design!r}")
         self.explore_every = int(rule["explore_every"] if explore_every is None
                                  else explore_every)
         self.theta_max = float(rule["theta_max"] if theta_max is None else theta_max)
+        resolution = rule["resolution"] if resolution is None else resolution
+        self.resolution = float(resolution) if resolution else None
         self.n_candidates, self.sampler, self.n_refine = int(n_candidates), sampler, int(n_refine)
         self.min_distance = float(min_distance)
         self.kriging = {"theta_bounds": (1e-2, self.theta_max), **(kriging or {})}
+        self._design: np.ndarray | None = None
         self.X = np.empty((0, d))
         self.Y: np.ndarray | None = None
         self.history: list[dict] = []
@@ -166,8 +187,21 @@ class SSTP:
         return sstp
 
     def initial_design(self) -> np.ndarray:
-        """The n_init scrambled-Sobol' points (n_init x d); `ask` serves them first."""
-        return sample(self.n_init, self.bounds, "sobol", seed=np.random.SeedSequence(self.seed))
+        """The n_init initial tests (n_init x d); `ask` serves them first.
+
+        `design` "sobol": scrambled Sobol', as published; "maximin": a farthest-point design
+        over the candidate set (with its corners and faces if `boundary`), from the first
+        Sobol' point. Sobol' points never lie on a face, and 8 of them in 2-D leave parts of
+        the faces 0.2-0.5 from any test (docs/protocol.md has what that costs on the decoy
+        family).
+        """
+        if self._design is None:
+            seed = np.random.SeedSequence(self.seed)
+            self._design = (sample(self.n_init, self.bounds, "sobol", seed=seed)
+                            if self.design == "sobol" else maximin_design(
+                                sample(1, self.bounds, "sobol", seed=seed)[0],
+                                self.candidates(0), self.n_init, self.bounds))
+        return self._design
 
     def candidates(self, n: int) -> np.ndarray:
         """The candidate set S of iteration n: space-filling points, plus corners and faces.
@@ -189,6 +223,18 @@ class SSTP:
                 F[:, i] = side
                 U.append(F)
         return np.vstack([S, from_unit(np.vstack(U), self.bounds)])
+
+    def _local_steps(self, j: int, n: int, mu_star: float) -> list:
+        """Climb steps around the local maxima of response j, from a Kriging with length
+        scales <= resolution; it estimates its nugget, or lab noise would make every noisy
+        bump a maximum to climb."""
+        fine = Kriging(bounds=self.bounds, random_state=np.random.SeedSequence(
+            [self.seed, n, 1001 + j]), **{**self.kriging, "nugget": "estimate",
+                                          "theta0": self.resolution,
+                                          "theta_bounds": (1e-2, self.resolution)})
+        return local_steps(fine.fit(self.X, self.Y[:, j]), self.bounds, self.X, self.Y[:, j],
+                           mu_star, radius=2 * self.resolution, min_distance=self.min_distance,
+                           seed=np.random.SeedSequence([self.seed, n, 2001 + j]))
 
     def tell(self, x: np.ndarray, y: np.ndarray) -> None:
         """Add one test result; y holds every response (all j are updated with every test)."""
@@ -215,7 +261,7 @@ class SSTP:
             range(self.Y.shape[1]))
         candidates = self.candidates(n)
         fill, owner = nearest_tested(candidates, self.X, self.bounds)
-        self.models, acquisitions, gaps, loo, ucb = {}, [], [], [], []
+        self.models, acquisitions, gaps, loo, ucb, local = {}, [], [], [], [], []
         for j in objectives:
             model = Kriging(bounds=self.bounds,
                             random_state=np.random.SeedSequence([self.seed, n, 1 + j]),
@@ -229,6 +275,8 @@ class SSTP:
             gaps.append(regret_gap(model, np.vstack([candidates, a.x, a.x_star]), self.X,
                                    a.mu_star, self.kappa))
             loo.append(loo_z(model, self.Y[:, j]))
+            if self.resolution:
+                local.append(self._local_steps(j, n, a.mu_star))
         log_ei = np.array([a.log_ei for a in acquisitions])
         k = int(np.argmax(log_ei))
         previous = next((h for h in self.history if h["n_tests"] == n - 1), None)
@@ -236,7 +284,10 @@ class SSTP:
         robust_met = bool(log_ei[k] < np.log(self.robust_tol))
         streak = (previous["streak"] + 1 if previous else 1) if robust_met else 0
         loo_max = [float(np.max(z)) for z in loo]
-        evidence = {"ei": met, "gap": bool(max(gaps) < self.gap_tol),
+        climb = max((steps[0] for steps in local if steps), key=lambda s: s.log_ei, default=None)
+        evidence = {"ei": met,
+                    "climbed": bool(climb is None or climb.log_ei < np.log(self.tol)),
+                    "gap": bool(max(gaps) < self.gap_tol),
                     "loo": bool(max(loo_max) < self.loo_z),
                     "fill": bool(np.max(fill) <= self.fill_tol),
                     "min_tests": bool(n >= self.min_tests)}
@@ -252,22 +303,25 @@ class SSTP:
             self.stop_reason = "budget"
         else:
             self.stop_reason = None
-        # Where EI has nothing left to say, test where the missing evidence is: the box region
-        # farthest from every test, the point of largest UCB, or the Voronoi cell of the test
-        # the surrogate predicts worst.
+        # Where EI has nothing left to say, test where the missing evidence is: the largest
+        # possible rise next to a local maximum of the data, the box region farthest from every
+        # test, the point of largest UCB, or the Voronoi cell of the test predicted worst.
         step, i = "ei", int(np.argmax(fill))
         if self.explore_every and (n - self.n_init) % self.explore_every == self.explore_every - 1:
             step = "explore"
         elif self.stopping == "evidence" and met:
             jg, jl = int(np.argmax(gaps)), int(np.argmax(loo_max))
-            if not evidence["fill"]:
+            if not evidence["climbed"]:
+                step = "climb"
+            elif not evidence["fill"]:
                 step = "explore"
             elif not evidence["gap"]:
                 step, i = "ucb", int(np.argmax(ucb[jg]))
             elif not evidence["loo"]:
                 cell = owner == int(np.argmax(loo[jl]))
                 step, i = "loo", int(np.flatnonzero(cell)[np.argmax(ucb[jl][cell])])
-        x = (None if self.stop_reason else acquisitions[k].x if step == "ei" else candidates[i])
+        x = (None if self.stop_reason else acquisitions[k].x if step == "ei"
+             else climb.x if step == "climb" else candidates[i])
         self.history = [h for h in self.history if h["n_tests"] < n]
         self.history.append({
             "n_tests": n,
@@ -277,6 +331,7 @@ class SSTP:
             "max_norm_ei": np.exp(log_ei).tolist(),
             "log_norm_ei": log_ei.tolist(),
             "regret_gap": gaps,
+            "local_maxima_log_ei": [[s.log_ei for s in steps] for steps in local],
             "loo_max_z": loo_max,
             "fill_distance": float(np.max(fill)),
             "chosen_j": objectives[k] if step == "ei" else None,
@@ -291,6 +346,7 @@ class SSTP:
             "rule": self.stopping,
             "limits": {"tol": self.tol, "robust_tol": self.robust_tol, "gap_tol": self.gap_tol,
                        "kappa": self.kappa, "loo_z": self.loo_z, "fill_tol": self.fill_tol,
+                       "resolution": self.resolution,
                        "min_tests": self.min_tests,
                        "patience": self.patience},
             "stop": self.stop_reason,
@@ -303,6 +359,13 @@ class SSTP:
         return ProtocolResult(X=self.X.copy(), Y=self.Y.copy(), history=list(self.history),
                               models=dict(self.models), objectives=objectives,
                               stop_reason=self.stop_reason, bounds=self.bounds)
+
+
+def climb_ei(entry: dict) -> list[float]:
+    """Per objective, the largest local EI/mu* around a local maximum of its data (0: none, or
+    the rule does not climb); the evidence rule climbs until every one is below tol."""
+    local = entry.get("local_maxima_log_ei") or [[] for _ in entry["objectives"]]
+    return [float(np.exp(max(c))) if c else 0.0 for c in local]
 
 
 def regret_gap(model: Kriging, domain: np.ndarray, X: np.ndarray, mu_star: float, kappa: float,
@@ -322,6 +385,17 @@ def loo_z(model: Kriging, y: np.ndarray) -> np.ndarray:
     """|standardised leave-one-out residual| at every test (Jones et al. 1998: trust within 3)."""
     mean, sd = model.loo_predictions()
     return np.abs(y - mean) / np.maximum(sd, np.finfo(float).tiny)
+
+
+def maximin_design(first: np.ndarray, candidates: np.ndarray, n: int, bounds: np.ndarray
+                   ) -> np.ndarray:
+    """`first`, then n - 1 candidates each farthest (unit box) from every point chosen so far."""
+    design = [np.asarray(first, dtype=float)]
+    dist, _ = nearest_tested(candidates, np.array(design), bounds)
+    for _ in range(n - 1):
+        design.append(candidates[int(np.argmax(dist))])
+        dist = np.minimum(dist, nearest_tested(candidates, design[-1][None], bounds)[0])
+    return np.array(design)
 
 
 def nearest_tested(candidates: np.ndarray, X: np.ndarray, bounds: np.ndarray

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from sstp_ros.physics.responses import RESPONSE_NAMES  # noqa: E402
+from sstp_ros.protocol.sstp import climb_ei  # noqa: E402
 from sstp_ros.report.figures import LABELS, SCALE, _save, hysteresis_figure  # noqa: E402
 from sstp_ros.report.mc_map import MCMap  # noqa: E402
 
@@ -52,6 +53,9 @@ def stopping_panels(history: list[dict], axes) -> None:
             ax.set_visible(False)
             continue
         ax.plot(n, [np.max(h[key]) for h in history], "o-", label=label)
+        if key == "max_norm_ei" and "local_maxima_log_ei" in history[-1]:
+            ax.plot(n, [max(climb_ei(h)) for h in history], "s-", ms=3,
+                    label=r"max local EI/$\mu^*_j$ (climb)")
         if limit in limits:
             ax.axhline(limits[limit], color="r", ls="--", label=f"{limit} = {limits[limit]:g}")
         for h in history:

@@ -15,6 +15,7 @@ from matplotlib.figure import Figure
 
 from sstp_ros.physics.responses import RESPONSE_NAMES
 from sstp_ros.protocol.acquisition import log_normalised_ei
+from sstp_ros.protocol.sstp import climb_ei
 from sstp_ros.report.figures import LABELS, SCALE
 
 GRID = 60  # points per axis of the images
@@ -67,6 +68,7 @@ def campaign_state(campaign) -> dict:
     if "evidence" in entry:  # the evidence rule's other quantities and which of them hold
         state.update(regret_gap=dict(zip(names, entry["regret_gap"], strict=True)),
                      loo_max_z=dict(zip(names, entry["loo_max_z"], strict=True)),
+                     climb_ei=dict(zip(names, climb_ei(entry), strict=True)),
                      fill_distance=entry["fill_distance"], evidence=entry["evidence"],
                      evidence_streak=entry["evidence_streak"], limits=entry["limits"])
     return state
