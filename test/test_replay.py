@@ -70,10 +70,12 @@ class Listener:
         self.got: dict[str, list[int]] = {t: [] for t in qos_by_topic}
         self.times: list[float] = []
         self.clock_ns: list[int] = []
+        self.subscriptions = []
         for topic, reliability in qos_by_topic.items():
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
                              reliability=ReliabilityPolicy[reliability.upper()])
-            self.node.create_subscription(JointState, topic, self._callback(topic), qos)
+            self.subscriptions.append(
+                self.node.create_subscription(JointState, topic, self._callback(topic), qos))
         self.node.create_subscription(
             Clock, "/clock", lambda m: self.clock_ns.append(m.clock.sec * 10**9 + m.clock.nanosec),
             QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
@@ -92,6 +94,15 @@ class Listener:
         deadline = time.monotonic() + seconds
         while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.01)
+
+    def spin_until_matched(self, limit: float = PROCESS_LIMIT) -> None:
+        """Until every subscription has matched a publisher (the reader's side of discovery,
+        which a publisher cannot see: under load it came seconds after the writer's)."""
+        deadline = time.monotonic() + limit
+        while (any(s.get_publisher_count() == 0 for s in self.subscriptions)
+               and time.monotonic() < deadline):
+            self.executor.spin_once(timeout_sec=0.01)
+        assert all(s.get_publisher_count() for s in self.subscriptions), "no publisher matched"
 
     def spin_until_exit(self, proc, limit: float = PROCESS_LIMIT) -> None:
         deadline = time.monotonic() + limit
@@ -156,8 +167,14 @@ def test_pause_resume_rate_and_clock(ros_env_vars, rclpy_context, tmp_path):
     bag_dir = tmp_path / "bag"
     write_indexed_bag(bag_dir, {"/replay_test/a": "reliable"}, n, hz=1000.0)
     listener = Listener(rclpy_context, {"/replay_test/a": "reliable"})
-    proc = start_replayer(ros_env_vars, tmp_path, str(bag_dir), "--clock", "50")
+    proc = start_replayer(ros_env_vars, tmp_path, str(bag_dir), "--clock", "50", "--start-paused")
     try:
+        # Started paused, resumed once this reader has matched the replayer: all 3000 must come
+        # (CI once lost the first 2486 when the reader matched back 2.5 s after the writer).
+        listener.spin_until_matched()
+        listener.spin_for(0.5)
+        assert listener.count() == 0
+        assert listener.call(Trigger, "/replayer/resume", Trigger.Request()).message == "playing"
         deadline = time.monotonic() + PROCESS_LIMIT
         while listener.count() < 300 and time.monotonic() < deadline:
             listener.executor.spin_once(timeout_sec=0.01)

@@ -1,8 +1,8 @@
 """Climb every local maximum the data show before trusting that the best test is the maximum.
 
 A narrow peak next to a broad decoy is usually *seen* by some test long before it is found: in
-the decoy family (bench/decoy_family.py) 45 of 48 2-D campaigns had a test within two peak
-widths of the peak and half of them still ended 20-45 % short of it. The global Kriging, its
+48 campaigns on 2-D functions of the decoy family (bench/decoy_family.py), 45 had a test within
+two peak widths of the peak, yet only 22 found it (docs/protocol.md). The global Kriging, its
 length scales fitted to the decoy, explains that test as a shoulder, and EI relative to the
 decoy's higher maximum never goes back. Here each test that is higher than its neighbours gets
 its own question, asked of a short-length-scale model: how much could the function rise within
