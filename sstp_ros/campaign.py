@@ -65,6 +65,7 @@ class ProtocolConfig(StrictModel):
     design: Literal["maximin", "sobol"] | None = None  # initial design (evidence: maximin)
     boundary: bool | None = None  # corners and faces in the candidate set
     explore_every: Annotated[int, Field(ge=0)] | None = None  # every k-th test: farthest point
+    polish_every: Annotated[int, Field(ge=0)] | None = None  # EI spent: every k-th still EI
     theta_max: Annotated[float, Field(gt=0)] | None = None  # Kriging length-scale cap
     resolution: Annotated[float, Field(ge=0)] | None = None  # evidence: climb scale, 0 = off
     objectives: Annotated[list[Response], Field(min_length=1)] = list(RESPONSE_NAMES)
@@ -175,7 +176,8 @@ class Campaign:
             max_tests=p.max_tests, min_tests=p.min_tests, patience=p.patience,
             robust_tol=p.robust_tol, gap_tol=p.gap_tol, kappa=p.kappa, loo_z=p.loo_z,
             fill_tol=p.fill_tol, design=p.design,
-            boundary=p.boundary, explore_every=p.explore_every, theta_max=p.theta_max,
+            boundary=p.boundary, explore_every=p.explore_every, polish_every=p.polish_every,
+            theta_max=p.theta_max,
             resolution=p.resolution, objectives=[RESPONSE_NAMES.index(o) for o in p.objectives],
             n_candidates=p.n_candidates, sampler=p.sampler,
         )

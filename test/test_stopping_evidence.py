@@ -30,8 +30,9 @@ def _evidence_holds(h):
 
 @pytest.fixture(scope="module")
 def seeded_run():
-    """The default (evidence) protocol on the needle, seed 0, with the default budget (40)."""
-    return run_protocol(needle_on_a_face, BOX, seed=0)
+    """The default (evidence) protocol on the needle, seed 0, with room to stop on evidence
+    (meeting the default fill distance of 0.2 in 2-D takes it 49 tests)."""
+    return run_protocol(needle_on_a_face, BOX, seed=0, max_tests=60)
 
 
 def test_rule_cannot_stop_before_its_evidence_holds(seeded_run):
@@ -101,4 +102,4 @@ def test_every_dimension_from_1_to_4_runs_and_records_its_evidence(d):
     res = run_protocol(bump, box, seed=1, max_tests=4 * d + 3, n_candidates=256)
     assert len(res.X) == 4 * d + 3 and np.all(np.clip(res.X, box[:, 0], box[:, 1]) == res.X)
     assert all({"ei", "climbed", "gap", "loo", "fill"} <= set(h["evidence"]) for h in res.history)
-    assert {h["step"] for h in res.history} <= {"ei", "climb", "explore", "ucb", "loo"}
+    assert {h["step"] for h in res.history} <= {"ei", "polish", "climb", "explore", "ucb", "loo"}

@@ -23,14 +23,15 @@ DESIGNS = ("maximin", "sobol")
 
 #: The acquisition each rule was measured with (docs/protocol.md); an argument left at None
 #: takes its rule's value. "paper" and "robust" keep the published protocol (4 Sobol' tests, EI
-#: over Sobol' candidates, length scales up to 10 box widths); "evidence" explores first.
+#: over Sobol' candidates, length scales up to 10 box widths); "evidence" starts from a maximin
+#: design over faces and corners, climbs every local maximum of the data and explores.
 RULE_DEFAULTS = {
     "paper": {"n_init": 4, "design": "sobol", "boundary": False, "explore_every": 0,
-              "theta_max": 10.0, "resolution": None},
+              "polish_every": 0, "theta_max": 10.0, "resolution": None},
     "robust": {"n_init": 4, "design": "sobol", "boundary": False, "explore_every": 0,
-               "theta_max": 10.0, "resolution": None},
+               "polish_every": 0, "theta_max": 10.0, "resolution": None},
     "evidence": {"n_init": None, "design": "maximin", "boundary": True, "explore_every": 0,
-                 "theta_max": 1.0, "resolution": 0.1},
+                 "polish_every": 2, "theta_max": 1.0, "resolution": 0.1},
 }
 
 
@@ -94,6 +95,9 @@ class SSTP:
     boundary : add the 2^d corners and points on the 2 d faces to the candidate set S.
     explore_every : every k-th iteration after the initial design tests the candidate farthest
         from every tested point (unit box) instead of the EI maximiser (0: never).
+    polish_every : once EI is spent, every k-th iteration of the evidence rule still tests EI's
+        maximiser, as the published protocol keeps doing, instead of the missing evidence
+        (0: never); the narrow basin of Goldstein-Price needs those polishing steps.
     theta_max : upper bound of the Kriging length scales (unit-box widths).
     resolution : the narrowest feature (unit box) the evidence rule looks for: a second Kriging
         with length scales <= resolution asks, around every test higher than its 2 d nearest
@@ -127,6 +131,7 @@ class SSTP:
         fill_tol: float | None = None,
         boundary: bool | None = None,
         explore_every: int | None = None,
+        polish_every: int | None = None,
         theta_max: float | None = None,
         resolution: float | None = None,
         n_candidates: int = 4096,
@@ -163,6 +168,7 @@ class SSTP:
             raise ValueError(f"design must be one of {DESIGNS}, got {self.design!r}")
         self.explore_every = int(rule["explore_every"] if explore_every is None
                                  else explore_every)
+        self.polish_every = int(rule["polish_every"] if polish_every is None else polish_every)
         self.theta_max = float(rule["theta_max"] if theta_max is None else theta_max)
         resolution = rule["resolution"] if resolution is None else resolution
         self.resolution = float(resolution) if resolution else None
@@ -309,6 +315,9 @@ class SSTP:
         step, i = "ei", int(np.argmax(fill))
         if self.explore_every and (n - self.n_init) % self.explore_every == self.explore_every - 1:
             step = "explore"
+        elif (self.stopping == "evidence" and met and self.polish_every
+              and (n - self.n_init) % self.polish_every == 0):
+            step = "polish"  # EI's maximiser although EI is spent
         elif self.stopping == "evidence" and met:
             jg, jl = int(np.argmax(gaps)), int(np.argmax(loo_max))
             if not evidence["climbed"]:
@@ -320,7 +329,7 @@ class SSTP:
             elif not evidence["loo"]:
                 cell = owner == int(np.argmax(loo[jl]))
                 step, i = "loo", int(np.flatnonzero(cell)[np.argmax(ucb[jl][cell])])
-        x = (None if self.stop_reason else acquisitions[k].x if step == "ei"
+        x = (None if self.stop_reason else acquisitions[k].x if step in ("ei", "polish")
              else climb.x if step == "climb" else candidates[i])
         self.history = [h for h in self.history if h["n_tests"] < n]
         self.history.append({
@@ -334,7 +343,7 @@ class SSTP:
             "local_maxima_log_ei": [[s.log_ei for s in steps] for steps in local],
             "loo_max_z": loo_max,
             "fill_distance": float(np.max(fill)),
-            "chosen_j": objectives[k] if step == "ei" else None,
+            "chosen_j": objectives[k] if step in ("ei", "polish") else None,
             "step": step,
             "chosen_x": None if x is None else x.tolist(),
             "hyperparameters": [_hyperparameters(self.models[j]) for j in objectives],
