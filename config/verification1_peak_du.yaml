@@ -14,6 +14,7 @@ protocol:
   fill_tol: 0.3                     # every point of the box within this of a test (unit box)
   resolution: 0                     # no climb steps: lab noise makes them chase noise
                                     # (docs/protocol.md); the engine's default: 0.1
+  polish_every: 0                   # spent EI: only missing evidence (engine default: 2)
   objectives: [peak_du]
   discrepancy: absolute             # or: relative
   n_candidates: 4096
