@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from sstp_ros.protocol import SSTP, run_protocol
+from sstp_ros.protocol.design import nearest_tested
 from sstp_ros.protocol.refinement import data_local_maxima
-from sstp_ros.protocol.sstp import nearest_tested
 
 BOX = np.array([[0.0, 2.0], [10.0, 14.0]])
 

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.special import erfcx, log_ndtr
 
-from .design import from_unit, to_unit
+from .design import from_unit, nearest, to_unit
 
 _C1 = 0.5 * np.log(2 * np.pi)  # log sqrt(2 pi)
 _C2 = 0.5 * np.log(np.pi / 2)  # log sqrt(pi / 2)
@@ -107,9 +107,7 @@ def maximise_ei(model, bounds: np.ndarray, candidates: np.ndarray, *, n_refine: 
     def admissible(u: np.ndarray) -> np.ndarray:
         if exclude is None or len(exclude) == 0 or min_distance <= 0:
             return np.ones(len(u), dtype=bool)
-        E = to_unit(exclude, bounds)
-        dist = np.sqrt(((u[:, None, :] - E[None, :, :]) ** 2).sum(axis=-1)).min(axis=1)
-        return dist >= min_distance
+        return nearest(u, to_unit(exclude, bounds))[0] >= min_distance
 
     scores = log_normalised_ei(mu, sd, mu_star, scale_floor)
     scores[~admissible(U)] = -np.inf

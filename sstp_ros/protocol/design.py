@@ -56,3 +56,33 @@ def sample(n: int, bounds: np.ndarray, method: str = "sobol", seed: Seed = None)
     """n points of the box `bounds` (d x 2) drawn with `sample_unit`."""
     b = as_bounds(bounds)
     return from_unit(sample_unit(n, len(b), method, seed), b)
+
+
+def nearest(U: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance from every row of U to its nearest row of E (both in the unit box), and that
+    row's index: the one measure of "how far from a test" the protocol uses."""
+    dist = np.sqrt(((U[:, None, :] - E[None, :, :]) ** 2).sum(axis=-1))
+    owner = np.argmin(dist, axis=1)
+    return dist[np.arange(len(U)), owner], owner
+
+
+def nearest_tested(points: np.ndarray, X: np.ndarray, bounds: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Unit-box distance from every point of the box to its nearest test, and that test's index.
+
+    The largest distance over the candidates is the fill distance of the design: no narrow peak
+    farther than that from every test can have left a trace in the data, whatever the model
+    says.
+    """
+    return nearest(to_unit(points, bounds), to_unit(X, bounds))
+
+
+def maximin_design(first: np.ndarray, candidates: np.ndarray, n: int, bounds: np.ndarray
+                   ) -> np.ndarray:
+    """`first`, then n - 1 candidates each farthest (unit box) from every point chosen so far."""
+    design = [np.asarray(first, dtype=float)]
+    dist, _ = nearest_tested(candidates, np.array(design), bounds)
+    for _ in range(n - 1):
+        design.append(candidates[int(np.argmax(dist))])
+        dist = np.minimum(dist, nearest_tested(candidates, design[-1][None], bounds)[0])
+    return np.array(design)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .acquisition import log_normalised_ei
-from .design import from_unit, sample_unit, to_unit
+from .design import from_unit, nearest, sample_unit, to_unit
 
 
 @dataclass
@@ -56,8 +56,7 @@ def local_steps(model, bounds: np.ndarray, X: np.ndarray, y: np.ndarray, mu_star
     steps = []
     for i in data_local_maxima(U, y, 2 * d):
         C = np.clip(U[i] + ball, 0.0, 1.0)
-        dist = np.sqrt(((C[:, None, :] - U[None, :, :]) ** 2).sum(axis=-1)).min(axis=1)
-        C = C[dist >= min_distance]
+        C = C[nearest(C, U)[0] >= min_distance]
         if len(C) == 0:
             continue
         mu, sd = model.predict(from_unit(C, bounds), return_std=True)

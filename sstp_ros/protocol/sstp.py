@@ -14,7 +14,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .acquisition import maximise_ei
-from .design import SAMPLERS, as_bounds, from_unit, sample, sample_unit, to_unit
+from .design import (
+    SAMPLERS,
+    as_bounds,
+    from_unit,
+    maximin_design,
+    nearest_tested,
+    sample,
+    sample_unit,
+)
 from .kriging import Kriging
 from .refinement import local_steps
 
@@ -394,30 +402,6 @@ def loo_z(model: Kriging, y: np.ndarray) -> np.ndarray:
     """|standardised leave-one-out residual| at every test (Jones et al. 1998: trust within 3)."""
     mean, sd = model.loo_predictions()
     return np.abs(y - mean) / np.maximum(sd, np.finfo(float).tiny)
-
-
-def maximin_design(first: np.ndarray, candidates: np.ndarray, n: int, bounds: np.ndarray
-                   ) -> np.ndarray:
-    """`first`, then n - 1 candidates each farthest (unit box) from every point chosen so far."""
-    design = [np.asarray(first, dtype=float)]
-    dist, _ = nearest_tested(candidates, np.array(design), bounds)
-    for _ in range(n - 1):
-        design.append(candidates[int(np.argmax(dist))])
-        dist = np.minimum(dist, nearest_tested(candidates, design[-1][None], bounds)[0])
-    return np.array(design)
-
-
-def nearest_tested(candidates: np.ndarray, X: np.ndarray, bounds: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Unit-box distance from every candidate to its nearest test, and that test's index.
-
-    The largest distance is the fill distance of the design over S: no narrow peak farther than
-    that from every test can have left a trace in the data, whatever the model says.
-    """
-    U, E = to_unit(candidates, bounds), to_unit(X, bounds)
-    dist = np.sqrt(((U[:, None, :] - E[None, :, :]) ** 2).sum(axis=-1))
-    owner = np.argmin(dist, axis=1)
-    return dist[np.arange(len(U)), owner], owner
 
 
 def _hyperparameters(model: Kriging) -> dict:
