@@ -42,8 +42,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
 from test_protocol import PROBLEMS  # noqa: E402
 
 from sstp_ros.protocol import SSTP, run_protocol  # noqa: E402
-from sstp_ros.protocol.design import from_unit, sample_unit, to_unit  # noqa: E402
-from sstp_ros.protocol.sstp import maximin_design, nearest_tested  # noqa: E402
+from sstp_ros.protocol.design import (  # noqa: E402
+    from_unit,
+    maximin_design,
+    nearest_tested,
+    sample_unit,
+    to_unit,
+)
 
 KINDS = ("face", "corner", "interior")
 RULES = {"evidence": {"stopping": "evidence"}, "robust": {"stopping": "robust"}}
@@ -213,7 +218,8 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--functions", type=int, default=50, help="family functions 0 .. N-1")
     p.add_argument("--first", type=int, default=0, help="skip family functions below this")
-    p.add_argument("--dims", type=int, nargs="+", default=[2, 3], help="family dimensions")
+    p.add_argument("--dims", type=int, nargs="+", default=[2, 3], choices=[2, 3],
+                   help="family dimensions")
     p.add_argument("--options", type=json.loads, default={},
                    help='SSTP keywords for every rule, as JSON: \'{"resolution": 0}\'')
     p.add_argument("--budget", type=int, default=30)
@@ -222,6 +228,11 @@ def main() -> None:
     p.add_argument("--no-standard", action="store_true")
     p.add_argument("--out", help="write every run as JSON lines here")
     args = p.parse_args()
+    for rule in args.rules:  # a bad --options fails here, in one line, not in every worker
+        try:
+            SSTP([[0.0, 1.0]] * 2, **{**RULES[rule], **args.options})
+        except (TypeError, ValueError) as e:
+            p.error(f"--options {json.dumps(args.options)}: {e}")
     n_fun, seeds = (12, 3) if args.quick else (args.functions, args.seeds)
     names = [family_spec(i)["name"] for i in range(args.first, n_fun)
              if family_spec(i)["d"] in args.dims]

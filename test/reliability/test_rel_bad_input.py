@@ -89,6 +89,9 @@ BAD_CAMPAIGNS = {
     "out_of_range": ({"n_init": 1}, "protocol.n_init"),
     "bad_objective": ({"objectives": ["peak_v"]}, "protocol.objectives"),
     "budget_below_design": ({"max_tests": 6}, "protocol.max_tests = 6"),
+    "unknown_design": ({"design": "lhs"}, "protocol.design"),
+    "negative_resolution": ({"resolution": -0.1}, "protocol.resolution"),
+    "negative_polish": ({"polish_every": -1}, "protocol.polish_every"),
 }
 
 
