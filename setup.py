@@ -32,7 +32,12 @@ setup(
         "numba>=0.59",
         "foxglove-sdk>=0.30",
     ],
-    extras_require={"test": ["pytest>=8", "ruff>=0.5", "rosbags>=0.10", "websockets>=12"]},
+    extras_require={
+        "test": ["pytest>=8", "ruff>=0.5", "rosbags>=0.10", "websockets>=12"],
+        # sstp_ros.opensees_lib knows this wheel's library layout: pin it
+        "opensees": ["openseespy==3.7.1.2"],
+        "dask": ["dask[distributed]>=2024.1"],
+    },
     zip_safe=True,
     maintainer="sstp_ros developers",
     maintainer_email="dev@sstp-ros.local",

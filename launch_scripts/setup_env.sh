@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Create or refresh the project venv (.venv) and install sstp_ros with its test extras.
+# Create or refresh the project venv (.venv) and install sstp_ros with its extras.
 # Sourced by the other launch scripts; safe to run again (pip only installs what changed).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -8,9 +8,11 @@ PY="${SSTP_PYTHON:-$(command -v python3.11 || command -v python3)}"
 if [ ! -x "$VENV/bin/python" ]; then
   "$PY" -m venv "$VENV"
 fi
-stamp="$VENV/.sstp-installed"
+# SSTP_EXTRAS: the setup.py extras to install (the test command adds opensees and dask)
+EXTRAS="${SSTP_EXTRAS:-test}"
+stamp="$VENV/.sstp-installed-${EXTRAS//,/-}"
 if [ ! -f "$stamp" ] || [ "$ROOT/setup.py" -nt "$stamp" ]; then
-  "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e "$ROOT[test]"
+  "$VENV/bin/python" -m pip install -q --disable-pip-version-check -e "$ROOT[$EXTRAS]"
   touch "$stamp"
 fi
 export PATH="$VENV/bin:$PATH"
