@@ -58,6 +58,7 @@ class HSTestOptions:
     record: Path | None = None  # bag directory: every topic of the test, via the recorder node
     live: int | None = None  # port of a live view (``sstp live``) started with the test
     ps_servo: bool = False  # an external PS with its own servo clock paces a real-time test
+    hardware: str = "emulator"  # the started PS's device (``emulator``, ``loopback``, a driver)
 
 
 def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
@@ -330,19 +331,15 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
     ``ok = False`` with the reason and whatever figures the NS reported.
     """
     check_options(cfg, opts)
-    from sstp_ros.config import CompensationConfig
-    from sstp_ros.nodes import live
     from sstp_ros.nodes.realtime import launcher_env
 
-    if opts.ideal:  # nothing to compensate on an ideal actuator
-        cfg = cfg.model_copy(update={"compensation": CompensationConfig()})
+    cfg = lab_experiment(cfg, opts)
     env = node_env()
     n_steps = round(cfg.simulation.duration / cfg.simulation.dt)
     limit = 60.0 + 0.01 * n_steps + cfg.simulation.duration * opts.time_scale
     with tempfile.TemporaryDirectory(prefix="sstp-hs-") as tmp:
         tmp = Path(tmp)
-        experiment = tmp / "experiment.yaml"  # the exact config both nodes use, overrides in
-        experiment.write_text(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
+        experiment = write_experiment(cfg, tmp)
         result_file = tmp / "result.json"
         python = [sys.executable, "-m", "sstp_ros.cli", "node"]
         test_id = opts.test_id or f"hs-{os.getpid()}"
@@ -354,53 +351,101 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             # the shipped PS runs a servo clock in real time; it then paces the test
             "ps_paced": opts.time_scale > 0 and (opts.ps == "emulator" or opts.ps_servo),
         }
-        specs = [NodeSpec("ns", [*python, "ns", *ros_args(ns_params)],
+        specs = [*lab_specs(experiment, opts, env),
+                 NodeSpec("ns", [*python, "ns", *ros_args(ns_params)],
                           {**env, **launcher_env("ns", opts.time_scale)},
                           ready_name="ns_integrator")]
-        if opts.ps == "emulator":
-            ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed,
-                         "time_scale": float(opts.time_scale)}
-            specs.append(NodeSpec("ps", [*python, "ps", *ros_args(ps_params)],
-                                  {**env, **launcher_env("ps", opts.time_scale)}))
-        if opts.record:
-            specs.append(NodeSpec("recorder", [*python, "recorder", "--sync", "-o",
-                                               str(opts.record)], env))
-        if opts.live is not None:  # first: a viewer can connect while the others start
-            specs.insert(0, live_spec(opts.live, env))
         specimen, result, since_ns = "", {}, 0
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
             client = LabClient()
             servo = PSServoFigures(client.node)
             try:
                 specimen = client.prepare_ps()
-                if opts.record:
-                    client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
-                if opts.live is not None:
-                    client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC),
-                                         node=live.DATA_NODE_NAME)
+                wait_lab_listeners(client, opts)
                 since_ns = time.time_ns()
                 client.start_ns()
                 result = client.wait_result(result_file, procs, limit)
             except HSTestError as exc:
                 result = {"ok": False, "reason": str(exc)}
             finally:
-                if "ps" not in procs or procs["ps"].alive():  # a dead PS: no 2 s wait on it
-                    client.deactivate_ps()
-                if opts.time_scale > 0:  # the deactivation's report has the final servo figures
-                    client.drain(0.2)
-                    result.update(servo.values)
-                if opts.record:
-                    client.finish_recording(result, test_id, c.dt_to_ns(cfg.simulation.dt),
-                                            since_ns)
-                client.close()
+                end_test(client, servo, procs, opts, result, test_id,
+                         c.dt_to_ns(cfg.simulation.dt), since_ns)
+    return result | lab_results(opts, specimen, int(result.get("step") or 0))
+
+
+def lab_experiment(cfg: ExperimentConfig, opts: HSTestOptions) -> ExperimentConfig:
+    """The experiment as the test runs it: nothing to compensate on an ideal actuator."""
+    from sstp_ros.config import CompensationConfig
+
+    if opts.ideal:
+        return cfg.model_copy(update={"compensation": CompensationConfig()})
+    return cfg
+
+
+def write_experiment(cfg: ExperimentConfig, folder: Path) -> Path:
+    """The exact config every node of the test reads (overrides in), as YAML in ``folder``."""
+    path = folder / "experiment.yaml"
+    path.write_text(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
+    return path
+
+
+def lab_specs(experiment: Path, opts: HSTestOptions, env: dict[str, str]) -> list[NodeSpec]:
+    """The lab side of a test as node processes: the PS (unless ``--ps external``), the
+    recorder (``--record``), the live view (``--live``, first: a viewer can connect while the
+    others start)."""
+    from sstp_ros.nodes.realtime import launcher_env
+
+    python = [sys.executable, "-m", "sstp_ros.cli", "node"]
+    specs = []
     if opts.live is not None:
-        result["live"] = f"ws://127.0.0.1:{opts.live}"
+        specs.append(live_spec(opts.live, env))
+    if opts.ps == "emulator":
+        ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed,
+                     "time_scale": float(opts.time_scale), "hardware": opts.hardware}
+        specs.append(NodeSpec("ps", [*python, "ps", *ros_args(ps_params)],
+                              {**env, **launcher_env("ps", opts.time_scale)}))
+    if opts.record:
+        specs.append(NodeSpec("recorder", [*python, "recorder", "--sync", "-o",
+                                           str(opts.record)], env))
+    return specs
+
+
+def wait_lab_listeners(client: LabClient, opts: HSTestOptions) -> None:
+    """Before a test: the recorder and the live view subscribe to both HS streams."""
+    from sstp_ros.nodes import live
+
+    if opts.record:
+        client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
+    if opts.live is not None:
+        client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC), node=live.DATA_NODE_NAME)
+
+
+def end_test(client: LabClient, servo: PSServoFigures, procs: dict[str, NodeProcess],
+             opts: HSTestOptions, result: dict, test_id: str, dt_ns: int, since_ns: int) -> None:
+    """After a test, whatever ended it: the PS deactivated (holds), its final servo figures
+    in ``result``, the recorder given the last step; the client closed."""
+    if "ps" not in procs or procs["ps"].alive():  # a dead PS: no 2 s wait on it
+        client.deactivate_ps()
+    if opts.time_scale > 0:  # the deactivation's report has the final servo figures
+        client.drain(0.2)
+        result.update(servo.values)
+    if opts.record:
+        client.finish_recording(result, test_id, dt_ns, since_ns)
+    client.close()
+
+
+def lab_results(opts: HSTestOptions, specimen: str, steps: int) -> dict[str, object]:
+    """What a result adds about the lab: live view, specimen, the bag and its completeness
+    (the recorder closed it on SIGINT when ``running_nodes`` stopped it)."""
+    out: dict[str, object] = {}
+    if opts.live is not None:
+        out["live"] = f"ws://127.0.0.1:{opts.live}"
     if specimen:
-        result["specimen"] = specimen
-    if opts.record:  # closed by the recorder on SIGINT when running_nodes stopped it
-        result["bag"] = str(opts.record)
-        result.update(recorded_streams(opts.record, int(result.get("step") or 0)))
-    return result
+        out["specimen"] = specimen
+    if opts.record:
+        out["bag"] = str(opts.record)
+        out.update(recorded_streams(opts.record, steps))
+    return out
 
 
 def live_spec(port: int, env: dict[str, str]) -> NodeSpec:
