@@ -201,6 +201,11 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False, extra: dict | None =
     if bench:
         out.update(_loop_ratios(out, floor or {}))
     _print(out, as_json)
+    return _test_status(out)
+
+
+def _test_status(out: dict) -> int:
+    """0 done, 1 failed (the reason on stderr), ``EXIT_INCOMPLETE_BAG``: done, bag not whole."""
     if not out["ok"]:
         print(f"sstp: HS test failed: {out['reason']}", file=sys.stderr)
         return 1
@@ -208,6 +213,33 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False, extra: dict | None =
         print(f"sstp: test completed, but incomplete bag: {out['bag_note']}", file=sys.stderr)
         return EXIT_INCOMPLETE_BAG
     return 0
+
+
+def _structure_dof(text: str):
+    return "ground" if text == "ground" else int(text)
+
+
+def cmd_site(args) -> int:
+    from sstp_ros.hs_test import HSTestOptions
+    from sstp_ros.site.dds import SiteOptions, run_site
+
+    cfg = load_experiment(args.config)
+    try:
+        dofs = tuple(_structure_dof(d) for d in args.dofs.split(",")) if args.dofs else None
+    except ValueError:
+        raise ValueError(f"--dofs {args.dofs!r}: a comma-separated list of structure DoF "
+                         "numbers or 'ground'") from None
+    lab = HSTestOptions(
+        vp=None, tp=None, time_scale=args.time_scale, ideal=args.ideal, ps=args.ps,
+        pid_file=Path(args.pid_file) if args.pid_file else None, seed=args.seed,
+        watchdog_timeout=args.watchdog_timeout, test_id=args.test_id or "",
+        record=Path(args.record) if args.record else None, live=args.live,
+        ps_servo=args.ps_servo, hardware=args.hardware)
+    result = run_site(cfg, SiteOptions(
+        lab=lab, host=args.host, port=args.port, udp=args.udp,
+        allow_iterations=args.allow_iterations, dofs=dofs, accept_timeout=args.accept_timeout))
+    _print(result, args.json)
+    return _test_status(result)
 
 
 def _loop_ratios(out: dict, floor: dict) -> dict:
@@ -430,6 +462,40 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--ps-servo", action="store_true",
                     help="--ps external: that PS has a servo clock and paces a real-time test")
     sp.set_defaults(func=cmd_hs_test)
+
+    sp = sub.add_parser("site", help="OpenSees genericClient server in front of the PS "
+                        "(one test per connection; docs/opensees.md)")
+    common(sp)
+    sp.add_argument("--port", type=tcp_port, default=8090, help="port of the genericClient")
+    sp.add_argument("--host", default="localhost",
+                    help="address to listen on (0.0.0.0: every interface)")
+    sp.add_argument("--udp", action="store_true", help="the element's -udp variant")
+    sp.add_argument("--time-scale", type=non_negative_float, default=0.0,
+                    help="1 real time (the PS's servo clock), >1 slowed, 0 lock-step (default)")
+    sp.add_argument("--ideal", action="store_true", help="ideal actuator, no sensor noise")
+    sp.add_argument("--ps", choices=("emulator", "external"), default="emulator",
+                    help="start the PS node, or use a PS node that already runs")
+    sp.add_argument("--hardware", default="emulator",
+                    help="device of the started PS: emulator, loopback or module:callable")
+    sp.add_argument("--allow-iterations", action="store_true",
+                    help="impose (and count) implicit iterations: emulation only")
+    sp.add_argument("--dofs", default=None, metavar="D,D,...",
+                    help="structure DoF of each basic DoF of the element, e.g. 0,1 or ground,0 "
+                         "(default: the specimen's moving DoFs in order)")
+    sp.add_argument("--pid-file", default=None, help='write {"ps": PID, ...} here')
+    sp.add_argument("--seed", type=non_negative_int, default=0,
+                    help="sensor-noise seed of the emulator")
+    sp.add_argument("--watchdog-timeout", type=positive_float, default=2.0,
+                    help="end the test when a measurement is this late [s]")
+    sp.add_argument("--test-id", default=None, help="test id in the bag and the result")
+    sp.add_argument("--accept-timeout", type=positive_float, default=None,
+                    help="give up when no client connects within this time [s]")
+    sp.add_argument("--record", default=None, metavar="DIR",
+                    help="record every topic of the test to this bag directory")
+    live_flag(sp)
+    sp.add_argument("--ps-servo", action="store_true",
+                    help="--ps external: that PS has a servo clock and paces a real-time test")
+    sp.set_defaults(func=cmd_site)
 
     sub.add_parser("record", help="record topics to a rosbag2-compatible MCAP bag "
                    "([-a | --topics T ... | --regex R] [--exclude R] -o DIR)")

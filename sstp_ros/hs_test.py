@@ -66,6 +66,12 @@ def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
     from sstp_ros.nodes.ns_node import check_test_inputs
 
     check_test_inputs(cfg, opts.vp, opts.tp)
+    check_lab_options(cfg, opts)
+
+
+def check_lab_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
+    """The lab side's options (time scale, PS, record, live), whatever the NS."""
+    c.dt_to_ns(cfg.simulation.dt)
     if opts.time_scale < 0:
         raise ValueError(f"--time-scale = {opts.time_scale} must be >= 0")
     if opts.watchdog_timeout <= 0:

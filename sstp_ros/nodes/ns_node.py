@@ -84,7 +84,7 @@ def build_substructure(cfg: ExperimentConfig, vp: float | None, tp: float | None
     )
 
 
-def _ms_percentiles(values_ns: np.ndarray) -> tuple[float | None, float | None, float | None]:
+def ms_percentiles(values_ns: np.ndarray) -> tuple[float | None, float | None, float | None]:
     """p50, p99 and max in ms: the worst step is what trips a watchdog."""
     if values_ns.size == 0:
         return None, None, None
@@ -185,8 +185,8 @@ class _Run:
                 out["recorder_note"] = self.recorder_note
         if self.state == "running":  # progress only: percentiles hold the GIL ~1 ms mid-test
             return out
-        lat50, lat99, lat_max = _ms_percentiles(self.latency_ns[:k])
-        jit50, jit99, jit_max = (_ms_percentiles(self.jitter_ns[:k]) if self.time_scale > 0
+        lat50, lat99, lat_max = ms_percentiles(self.latency_ns[:k])
+        jit50, jit99, jit_max = (ms_percentiles(self.jitter_ns[:k]) if self.time_scale > 0
                                  else (None,) * 3)
         out.update({
             "jitter_p50_ms": jit50, "jitter_p99_ms": jit99, "jitter_max_ms": jit_max,
