@@ -2,9 +2,12 @@
 
 openseespy has one domain per process and ``analyze`` blocks, so a test runs this file as a
 subprocess: ``python test/opensees_client.py SPEC.json``. SPEC: ``config`` (experiment YAML),
-``vp``, ``tp``, ``steps``, ``ps``: ``"generic"`` (one genericClient element on the specimen's
+``ag`` (the ground acceleration at t = 0, dt, ... [m/s^2]; at least ``steps`` + 1 values),
+``steps``, ``ps``: ``"generic"`` (one genericClient element on the specimen's
 moving DoFs, ``port``, optional ``udp``), ``"elastic"`` (one zeroLength Elastic per specimen
 element, k = the PS initial tangent) or ``"boucwen"`` (zeroLength BoucWen, the CS model);
+``sites``: NS springs served by other sites instead (``[{"spring": index, "port": P}]``: a
+genericClient on the spring's two nodes, one DoF each);
 ``integrator`` (``CentralDifference`` default, or e.g. ``Newmark``); ``out`` (a .npz with
 ``u`` (steps, n) node displacements and ``ok``, the analyze status).
 
@@ -25,7 +28,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from sstp_ros.config import load_experiment  # noqa: E402
 from sstp_ros.opensees_lib import opensees  # noqa: E402
-from sstp_ros.physics.simulate import ground_acceleration  # noqa: E402
 from sstp_ros.physics.structure import Structure  # noqa: E402
 
 GROUND = 1000  # node tag of the fixed ground; structure DoF d is node d + 1
@@ -45,7 +47,13 @@ def build(ops, spec: dict) -> None:
     for d, m in enumerate(cfg.structure.masses):
         ops.node(node(d), 0.0, "-mass", m)
     tag = 1
-    for spring in cfg.structure.springs:
+    remote = {site["spring"]: site["port"] for site in spec.get("sites", [])}
+    for index, spring in enumerate(cfg.structure.springs):
+        if index in remote:
+            ops.element("genericClient", tag, "-node", *map(node, spring.dofs), "-dof", 1,
+                        "-dof", 1, "-server", remote[index], "127.0.0.1")
+            tag += 1
+            continue
         ops.uniaxialMaterial("Elastic", tag, spring.k)
         ops.element("zeroLength", tag, node(spring.dofs[0]), node(spring.dofs[1]),
                     "-mat", tag, "-dir", 1, "-doRayleigh", 1)
@@ -74,8 +82,7 @@ def build(ops, spec: dict) -> None:
     w = np.sort(np.sqrt(np.linalg.eigvals(np.linalg.solve(s.M, s.linear_stiffness)).real))
     zeta = cfg.structure.damping.zeta
     ops.rayleigh(2 * zeta * w[0] * w[1] / (w[0] + w[1]), 0.0, 2 * zeta / (w[0] + w[1]), 0.0)
-    ag = ground_acceleration(cfg, spec.get("vp"), spec.get("tp"))[0]
-    ops.timeSeries("Path", 1, "-dt", cfg.simulation.dt, "-values", *ag.tolist())
+    ops.timeSeries("Path", 1, "-dt", cfg.simulation.dt, "-values", *spec["ag"])
     ops.pattern("UniformExcitation", 1, 1, "-accel", 1)
     ops.constraints("Plain")
     ops.numberer("Plain")
