@@ -207,7 +207,7 @@ def serve(channel: TcpChannel | UdpChannel, sizes: Sizes, handler: Handler) -> N
         code = msg[0]
         if not np.isfinite(code) or code != int(code) or int(code) not in Action._value2member_map_:
             raise WireError(f"message from {channel.peer} has no action code (element 0 = "
-                            f"{code!r}): not a genericClient, or garbage on the port")
+                            f"{float(code)!r}): not a genericClient, or garbage on the port")
         action = Action(int(code))
         if action == Action.SET_TRIAL_RESPONSE:
             handler.set_trial(msg[1:1 + n], float(msg[1 + 3 * n]))
