@@ -9,7 +9,8 @@ element, k = the PS initial tangent) or ``"boucwen"`` (zeroLength BoucWen, the C
 ``sites``: NS springs served by other sites instead (``[{"spring": index, "port": P}]``: a
 genericClient on the spring's two nodes, one DoF each);
 ``integrator`` (``CentralDifference`` default, or e.g. ``Newmark``); ``out`` (a .npz with
-``u`` (steps, n) node displacements and ``ok``, the analyze status).
+``u`` (steps, n) node displacements and ``ok``, the analyze status); ``timed``: one
+``analyze(steps)`` call instead, its wall time in the .npz as ``wall_s`` (benchmarks).
 
 The NS is the experiment's: masses, NS springs as zeroLength Elastic, the damping as Rayleigh
 fitted to both modes (the same matrix as uniform modal damping for 2 DoF) on the initial
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -104,6 +106,13 @@ def main(spec_path: str) -> int:
     build(ops, spec)
     cfg = load_experiment(spec["config"])
     n = len(cfg.structure.masses)
+    if spec.get("timed"):
+        t0 = time.perf_counter()
+        ok = ops.analyze(spec["steps"], cfg.simulation.dt)
+        wall = time.perf_counter() - t0
+        ops.wipe()
+        np.savez(spec["out"], u=np.zeros((0, n)), ok=ok, wall_s=wall)
+        return 0 if ok == 0 else 1
     u = np.zeros((spec["steps"] + 1, n))
     ok = 0
     for k in range(1, spec["steps"] + 1):

@@ -175,6 +175,6 @@ def test_client_gone_mid_test_ends_it_with_the_bag_complete(ros_env_vars, tmp_pa
     status, r = site.result()
     assert status == 1 and not r["ok"]
     assert r["reason"].startswith(f"client {r['client']} closed the connection")
-    assert (r["step"], r["bag_commands"], r["bag_measurements"]) == (40, 40, 40)
+    assert (r["step"], r["bag_commands"], r["bag_measurements"]) == (40, 40, 40), r
     assert r["bag_complete"]
     assert "sstp: HS test failed: client" in site.err.read_text()
