@@ -372,6 +372,25 @@ def live_flag(sp) -> None:
                          "it runs")
 
 
+def lab_flags(sp, watchdog_timeout: float) -> None:
+    """The lab side's options of one test over DDS (``hs-test``, ``site``)."""
+    sp.add_argument("--time-scale", type=non_negative_float, default=0.0,
+                    help="1 real time, >1 slowed, 0 lock-step (default)")
+    sp.add_argument("--ideal", action="store_true", help="ideal actuator, no sensor noise")
+    sp.add_argument("--ps", choices=("emulator", "external"), default="emulator",
+                    help="start the PS emulator, or use a PS node that already runs")
+    sp.add_argument("--pid-file", default=None, help='write {"ps": PID, ...} here')
+    sp.add_argument("--seed", type=non_negative_int, default=0,
+                    help="sensor-noise seed of the emulator")
+    sp.add_argument("--watchdog-timeout", type=positive_float, default=watchdog_timeout,
+                    help="abort when a measurement is this late [s]")
+    sp.add_argument("--record", default=None, metavar="DIR",
+                    help="record every topic of the test to this bag directory")
+    live_flag(sp)
+    sp.add_argument("--ps-servo", action="store_true",
+                    help="--ps external: that PS has a servo clock and paces a real-time test")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="sstp", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -446,21 +465,7 @@ def build_parser() -> argparse.ArgumentParser:
     common(sp)
     sp.add_argument("--vp", type=positive_float, default=None, help="pulse peak velocity [m/s]")
     sp.add_argument("--tp", type=positive_float, default=None, help="pulse period [s]")
-    sp.add_argument("--time-scale", type=non_negative_float, default=0.0,
-                    help="1 real time, >1 slowed, 0 lock-step (default)")
-    sp.add_argument("--ideal", action="store_true", help="ideal actuator, no sensor noise")
-    sp.add_argument("--ps", choices=("emulator", "external"), default="emulator",
-                    help="start the PS emulator, or use a PS node that already runs")
-    sp.add_argument("--pid-file", default=None, help='write {"ns": PID, "ps": PID} here')
-    sp.add_argument("--seed", type=non_negative_int, default=0,
-                    help="sensor-noise seed of the emulator")
-    sp.add_argument("--watchdog-timeout", type=positive_float, default=0.1,
-                    help="abort when a measurement is this late [s]")
-    sp.add_argument("--record", default=None, metavar="DIR",
-                    help="record every topic of the test to this bag directory")
-    live_flag(sp)
-    sp.add_argument("--ps-servo", action="store_true",
-                    help="--ps external: that PS has a servo clock and paces a real-time test")
+    lab_flags(sp, watchdog_timeout=0.1)
     sp.set_defaults(func=cmd_hs_test)
 
     sp = sub.add_parser("site", help="OpenSees genericClient server in front of the PS "
@@ -470,11 +475,6 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--host", default="localhost",
                     help="address to listen on (0.0.0.0: every interface)")
     sp.add_argument("--udp", action="store_true", help="the element's -udp variant")
-    sp.add_argument("--time-scale", type=non_negative_float, default=0.0,
-                    help="1 real time (the PS's servo clock), >1 slowed, 0 lock-step (default)")
-    sp.add_argument("--ideal", action="store_true", help="ideal actuator, no sensor noise")
-    sp.add_argument("--ps", choices=("emulator", "external"), default="emulator",
-                    help="start the PS node, or use a PS node that already runs")
     sp.add_argument("--hardware", default="emulator",
                     help="device of the started PS: emulator, loopback or module:callable")
     sp.add_argument("--allow-iterations", action="store_true",
@@ -482,19 +482,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--dofs", default=None, metavar="D,D,...",
                     help="structure DoF of each basic DoF of the element, e.g. 0,1 or ground,0 "
                          "(default: the specimen's moving DoFs in order)")
-    sp.add_argument("--pid-file", default=None, help='write {"ps": PID, ...} here')
-    sp.add_argument("--seed", type=non_negative_int, default=0,
-                    help="sensor-noise seed of the emulator")
-    sp.add_argument("--watchdog-timeout", type=positive_float, default=2.0,
-                    help="end the test when a measurement is this late [s]")
     sp.add_argument("--test-id", default=None, help="test id in the bag and the result")
     sp.add_argument("--accept-timeout", type=positive_float, default=None,
                     help="give up when no client connects within this time [s]")
-    sp.add_argument("--record", default=None, metavar="DIR",
-                    help="record every topic of the test to this bag directory")
-    live_flag(sp)
-    sp.add_argument("--ps-servo", action="store_true",
-                    help="--ps external: that PS has a servo clock and paces a real-time test")
+    lab_flags(sp, watchdog_timeout=2.0)  # OpenSees computes between its steps
     sp.set_defaults(func=cmd_site)
 
     sub.add_parser("record", help="record topics to a rosbag2-compatible MCAP bag "
