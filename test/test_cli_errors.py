@@ -244,6 +244,12 @@ CASES = {
     "live:backlog_zero": (["live", "--backlog", "0"], 2, ["--backlog", ">= 1"]),
     "hs-test:live_not_a_port": (["hs-test", "--vp", "0.4", "--tp", "2", "--live", "x"], 2,
                                 ["--live", "'x'"]),
+    # the OpenSees site: the DoF map, the port
+    "site:dofs_not_numbers": (["site", "--dofs", "a,b"], 2, ["--dofs 'a,b'", "'ground'"]),
+    "site:dofs_miss_a_dof": (["site", "--dofs", "0"], 2,
+                             ["--dofs [0]", "'act1'", "structure DoF 1"]),
+    "site:port_not_a_port": (["site", "--port", "70000"], 2, ["--port", "70000"]),
+    "site:negative_time_scale": (["site", "--time-scale", "-1"], 2, ["--time-scale"]),
 }
 
 

@@ -26,7 +26,12 @@ def listen(host: str, port: int, udp: bool = False) -> socket.socket:
     """The site's socket, bound (OSError "Address already in use" names a taken port)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM if udp else socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind((host, port))
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        raise OSError(exc.errno, f"cannot listen on {'udp' if udp else 'tcp'} {host}:{port}: "
+                                 f"{exc.strerror}") from None
     if not udp:
         sock.listen(4)
     return sock
