@@ -16,6 +16,7 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -427,9 +428,12 @@ def wait_lab_listeners(client: LabClient, opts: HSTestOptions) -> None:
 
 
 def end_test(client: LabClient, servo: PSServoFigures, procs: dict[str, NodeProcess],
-             opts: HSTestOptions, result: dict, test_id: str, dt_ns: int, since_ns: int) -> None:
+             opts: HSTestOptions, result: dict, test_id: str, dt_ns: int, since_ns: int,
+             release: Callable[[], None] | None = None) -> None:
     """After a test, whatever ended it: the PS deactivated (holds), its final servo figures
-    in ``result``, the recorder given the last step; the client closed."""
+    in ``result``, the recorder given the last step; then ``release`` (the commander's own
+    entities: a reliable writer destroyed earlier loses what the recorder has not yet
+    acknowledged) and the client closed."""
     if "ps" not in procs or procs["ps"].alive():  # a dead PS: no 2 s wait on it
         client.deactivate_ps()
     if opts.time_scale > 0:  # the deactivation's report has the final servo figures
@@ -437,6 +441,8 @@ def end_test(client: LabClient, servo: PSServoFigures, procs: dict[str, NodeProc
         result.update(servo.values)
     if opts.record:
         client.finish_recording(result, test_id, dt_ns, since_ns)
+    if release is not None:
+        release()
     client.close()
 
 

@@ -243,8 +243,8 @@ def run_site(cfg: ExperimentConfig, opts: SiteOptions) -> dict:
                               latency_p50_ms=p50, latency_p99_ms=p99, latency_max_ms=worst)
                 if backend.recorder_note:
                     result["recorder_note"] = backend.recorder_note
-                backend.close()
-                end_test(client, servo, procs, lab, result, test_id, dt_ns, since_ns)
+                end_test(client, servo, procs, lab, result, test_id, dt_ns, since_ns,
+                         release=backend.close)
     log(f"test {test_id!r} {'done' if result['ok'] else 'ended: ' + result['reason']}")
     return result | lab_results(lab, specimen, backend.step)
 
