@@ -20,12 +20,13 @@ import os
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from sstp_ros.config import ExperimentConfig
+from sstp_ros.config import ExperimentConfig, Node
 from sstp_ros.hs_test import HSTestOptions
 
 #: s the first trial may wait for its answer (the PS's first callback warms up); later ones
@@ -45,9 +46,9 @@ class SiteOptions:
     port: int = 8090
     udp: bool = False
     allow_iterations: bool = False
-    dofs: tuple | None = None  # structure DoF of each basic DoF (default: the specimen's)
+    dofs: tuple[Node, ...] | None = None  # structure DoF of each basic DoF (default: specimen's)
     accept_timeout: float | None = None  # s without a client before giving up (None: wait)
-    log: object = field(default=None)  # callable(str) for the site's lines (default: stderr)
+    log: Callable[[str], None] | None = None  # the site's lines (default: stderr)
 
 
 def site_log(line: str) -> None:
