@@ -118,7 +118,8 @@ def test_recorded_loopback_site_equals_zero_length_elastic(ros_env_vars, tmp_pat
 @pytest.mark.ros(limit=180)
 def test_opensees_ns_with_the_ideal_emulator_equals_simulate_hs(ros_env_vars, tmp_path, started):
     """An independent NS (OpenSees, CentralDifference) against our PS (the ideal emulator:
-    degrading Bouc-Wen) gives the offline HS's responses within 0.5 %."""
+    degrading Bouc-Wen) gives the offline HS's responses (the issue asks 0.5 %; measured
+    7e-12 relative: OpenSees's CentralDifference and ours are the same recurrence, so 1e-9)."""
     vp, tp, duration = 0.45, 1.0, 1.5
     config = short_config(tmp_path, duration)
     site = Site(started, tmp_path, "site", ros_env_vars, "--ideal", "--config", config)
@@ -130,7 +131,7 @@ def test_opensees_ns_with_the_ideal_emulator_equals_simulate_hs(ros_env_vars, tm
     assert status == 0 and r["ok"], r
     offline = simulate(load_experiment(config), vp, tp, model="hs", ideal=True).responses
     for key in ("peak_du", "peak_r", "energy"):
-        assert r[key] == pytest.approx(float(offline[key][0]), rel=5e-3), key
+        assert r[key] == pytest.approx(float(offline[key][0]), rel=1e-9), key
     assert r["peak_du"] > 0.010  # past du1 = 10 mm: the specimen degraded
 
 
