@@ -191,7 +191,8 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False, extra: dict | None =
         out.update({k: result[k] for k in ("peak_du", "peak_r", "energy") if k in result})
         out.update(_test_settings(cfg, opts.vp, opts.tp, "hs"), test_id=result.get("test_id"),
                    time_scale=opts.time_scale, ideal=opts.ideal)
-        keys += ("specimen", "step", "abort_monotonic_s", "unanswered_s", "silence_s", "live",
+        keys += ("specimen", "rate_dependent", "time_base", "step", "abort_monotonic_s",
+                 "unanswered_s", "silence_s", "live",
                  *record_keys,
                  "compensation", "J1_delay_ms", "J2_rms_pct", "J3_peak_pct")
     keys += ("rt_cpu", "rt_fifo_priority", "rt_main_thread_priority", "rt_cpu_latency_us",
@@ -238,7 +239,7 @@ def cmd_hs_test(args) -> int:
         pid_file=Path(args.pid_file) if args.pid_file else None, seed=args.seed,
         watchdog_timeout=args.watchdog_timeout, record=Path(args.record) if args.record else None,
         live=args.live,
-        ps_servo=args.ps_servo,
+        ps_servo=args.ps_servo, lock_step_rate=args.lock_step_rate,
     )
     return _hs_test(cfg, opts, args.json)
 
@@ -429,6 +430,8 @@ def build_parser() -> argparse.ArgumentParser:
     live_flag(sp)
     sp.add_argument("--ps-servo", action="store_true",
                     help="--ps external: that PS has a servo clock and paces a real-time test")
+    sp.add_argument("--lock-step-rate", action="store_true",
+                    help="allow a rate-dependent specimen in lock-step (simulated time base)")
     sp.set_defaults(func=cmd_hs_test)
 
     sub.add_parser("record", help="record topics to a rosbag2-compatible MCAP bag "

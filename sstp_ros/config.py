@@ -96,7 +96,59 @@ class LinearConfig(StrictModel):
     k: PositiveFloat
 
 
-RestoringConfig = Annotated[BoucWenConfig | LinearConfig, Field(discriminator="type")]
+class ViscousDamperConfig(StrictModel):
+    """Maxwell viscous damper: a spring K in series with a dashpot F = C sign(v) |v|^alpha.
+
+    The law of OpenSees's ``ViscousDamper`` (K, C, alpha), built in so that Monte Carlo maps
+    of a damper run vectorised; cross-checked against OpenSees in the tests. Rate dependent.
+    """
+
+    type: Literal["viscous_damper"]
+    K: PositiveFloat  # N/m, axial stiffness of the damper (its "spring")
+    C: PositiveFloat  # N (s/m)^alpha
+    alpha: Annotated[float, Field(gt=0, le=1)]
+
+
+#: OpenSees uniaxial materials whose force depends on the strain rate (need the time step)
+OPENSEES_RATE_DEPENDENT = frozenset({"ViscousDamper", "BilinearOilDamper", "Viscous"})
+
+
+class OpenSeesMaterialConfig(StrictModel):
+    """Any OpenSees uniaxial material: ``params`` are those after the tag, in OpenSees's order.
+
+    The name and the parameter list are checked by OpenSees itself when the specimen is
+    built (``physics.opensees_material``), with the key named in the error.
+    """
+
+    type: Literal["opensees"]
+    material: Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
+    params: Annotated[list[float], Field(min_length=1)]
+
+    @property
+    def rate_dependent(self) -> bool:
+        return self.material in OPENSEES_RATE_DEPENDENT
+
+
+class ParallelConfig(StrictModel):
+    """Specimens side by side under one actuator (e.g. a hysteretic spring and a damper):
+    the same elongation, the forces add."""
+
+    type: Literal["parallel"]
+    parts: Annotated[list[Annotated[BoucWenConfig | LinearConfig | ViscousDamperConfig
+                                    | OpenSeesMaterialConfig, Field(discriminator="type")]],
+                     Field(min_length=2)]
+
+
+RestoringConfig = Annotated[
+    BoucWenConfig | LinearConfig | ViscousDamperConfig | OpenSeesMaterialConfig | ParallelConfig,
+    Field(discriminator="type")]
+
+
+def is_rate_dependent(model: BaseModel) -> bool:
+    """Whether a specimen's force depends on the elongation rate (so on the test's clock)."""
+    if isinstance(model, ParallelConfig):
+        return any(is_rate_dependent(p) for p in model.parts)
+    return isinstance(model, ViscousDamperConfig) or bool(getattr(model, "rate_dependent", False))
 
 
 class ElementConfig(StrictModel):
@@ -201,6 +253,11 @@ class ExperimentConfig(StrictModel):
     compensation: CompensationConfig = CompensationConfig()
     servo: ServoConfig = ServoConfig()
     bounds: BoundsConfig = BoundsConfig()
+
+    @property
+    def rate_dependent(self) -> list[str]:
+        """Names of the PS elements whose HS specimen feels the elongation rate."""
+        return [e.name for e in self.specimen if is_rate_dependent(e.hs_model)]
 
     @model_validator(mode="after")
     def _consistent(self) -> ExperimentConfig:

@@ -58,6 +58,7 @@ class HSTestOptions:
     record: Path | None = None  # bag directory: every topic of the test, via the recorder node
     live: int | None = None  # port of a live view (``sstp live``) started with the test
     ps_servo: bool = False  # an external PS with its own servo clock paces a real-time test
+    lock_step_rate: bool = False  # a rate-dependent specimen in lock-step, on simulated time
 
 
 def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
@@ -79,6 +80,11 @@ def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
         from sstp_ros.nodes.live import check_port
 
         check_port(opts.live)
+    if opts.time_scale == 0 and cfg.rate_dependent and not opts.lock_step_rate:
+        raise ValueError(f"specimen {', '.join(cfg.rate_dependent)} is rate dependent: a "
+                         "lock-step test would load it at the pace of the computation; give "
+                         "--time-scale S > 0 (real time), or --lock-step-rate to run it on "
+                         "simulated time (velocity of one NS step per dt)")
     if opts.time_scale > 0 and opts.ps == "emulator":  # the PS's servo clock must fit
         from sstp_ros.physics.servo import servo_settings
 
@@ -397,10 +403,20 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
         result["live"] = f"ws://127.0.0.1:{opts.live}"
     if specimen:
         result["specimen"] = specimen
+    if cfg.rate_dependent:
+        result.update(rate_dependent=True, time_base=time_base(cfg, opts.time_scale))
     if opts.record:  # closed by the recorder on SIGINT when running_nodes stopped it
         result["bag"] = str(opts.record)
         result.update(recorded_streams(opts.record, int(result.get("step") or 0)))
     return result
+
+
+def time_base(cfg: ExperimentConfig, time_scale: float) -> str:
+    """The clock a rate-dependent specimen was loaded on (what its forces mean)."""
+    if time_scale > 0:
+        return (f"wall clock: servo ticks of {1e3 / cfg.servo.rate_hz:g} ms, velocities "
+                f"1/{time_scale:g} of the structure's")
+    return f"simulated: one NS step of {cfg.simulation.dt:g} s per command (lock-step)"
 
 
 def live_spec(port: int, env: dict[str, str]) -> NodeSpec:

@@ -59,7 +59,7 @@ def _push(model, path):
     st = virgin_state(1, 1)
     rs, es = [0.0], [0.0]
     for du in path[1:]:
-        st = model.advance(st, np.array([[du]]))
+        st = model.advance(st, np.array([[du]]), 1e-3)
         rs.append(st.r[0, 0])
         es.append(st.energy[0, 0])
     return np.array(rs), np.array(es), st

@@ -106,7 +106,7 @@ class _Run:
         self.ids = [e.name for e in cfg.specimen]
         m = len(self.ids)
         self.tracker = ResponseTracker(1, m)
-        self.comp = make_compensator(cfg.compensation, cfg.simulation.dt, (1, m))
+        self.comp = make_compensator(cfg.compensation, cfg.simulation.dt, (1, m), time_scale)
         self.tracking = TrackingRecorder(self.ns.n_steps, m, cfg.simulation.dt)
         self._criteria: dict[str, float] | None = None
         self.buf = c.JointStateBuffer(self.ids)

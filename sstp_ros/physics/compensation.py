@@ -139,10 +139,18 @@ class ATSCompensator(NoCompensation):
                 "ats_a0": float(self.a0.mean()), "ats_a1_ms": 1e3 * float(self.a1.mean())}
 
 
-def make_compensator(cfg: CompensationConfig, dt: float, shape: tuple[int, int]):
-    """The configured compensator for an (n, m) batch; NoCompensation when method = 'none'."""
+def make_compensator(cfg: CompensationConfig, dt: float, shape: tuple[int, int],
+                     time_scale: float = 0.0):
+    """The configured compensator for an (n, m) batch; NoCompensation when method = 'none'.
+
+    ``cfg.delay`` is the actuator's, in wall-clock seconds; the compensator works on the NS's
+    steps of ``dt`` simulated seconds, so at time scale S it leads by delay / S (a real-time
+    test at S = 2 sees a 20 ms actuator as 10 ms of the structure's time). Lock-step
+    (``time_scale`` 0) runs the plant per NS step: its delay is in simulated time already.
+    """
+    delay = cfg.delay / time_scale if time_scale > 0 else cfg.delay
     if cfg.method == "polynomial":
-        return PolynomialCompensator(cfg.delay, dt, shape, cfg.order, cfg.window)
+        return PolynomialCompensator(delay, dt, shape, cfg.order, cfg.window)
     if cfg.method == "ats":
-        return ATSCompensator(cfg.delay, dt, shape, cfg.ats_window)
+        return ATSCompensator(delay, dt, shape, cfg.ats_window)
     return NoCompensation(shape)

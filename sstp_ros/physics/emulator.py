@@ -11,7 +11,7 @@ import numpy as np
 
 from sstp_ros.config import ActuatorConfig, ExperimentConfig, NoiseConfig
 from sstp_ros.physics.actuator import ActuatorFault, ActuatorLimits, ControlPlant
-from sstp_ros.physics.restoring import RestoringModel, build_restoring, virgin_state
+from sstp_ros.physics.restoring import RestoringModel, build_restoring
 
 IDEAL_ACTUATOR = ActuatorConfig()
 NO_NOISE = NoiseConfig()
@@ -39,7 +39,7 @@ class EmulatedPS:
         self.plant = ControlPlant(actuator, dt, (n, len(actuator_ids)))
         self.reset()
         # compile the restoring kernel now, not on the first command of a real-time test
-        self.model.advance(self.state, self.state.du)
+        self.model.advance(self.state, self.state.du, self.dt)
 
     @classmethod
     def from_config(
@@ -47,10 +47,12 @@ class EmulatedPS:
         seed: int | None = 0, dt: float | None = None,
     ) -> EmulatedPS:
         """model 'hs' = the degrading specimen, 'cs' = the classical model of it; ``dt``: time
-        per call of :meth:`respond` (default the NS step; a servo tick in real time)."""
-        cfgs = [e.hs_model if model == "hs" else e.cs_model for e in cfg.specimen]
+        per call of :meth:`respond` (default the NS step; a servo tick in real time), the
+        clock a rate-dependent specimen feels."""
+        key = f"{model}_model"
         return cls(
-            build_restoring(cfgs),
+            build_restoring([getattr(e, key) for e in cfg.specimen],
+                            [f"specimen.{j}.{key}" for j in range(len(cfg.specimen))]),
             tuple(e.name for e in cfg.specimen),
             cfg.simulation.dt if dt is None else dt,
             actuator=IDEAL_ACTUATOR if ideal else cfg.actuator,
@@ -64,7 +66,7 @@ class EmulatedPS:
         if seed is not None:
             self.seed = seed
         n, m = self.plant.shape
-        self.state = virgin_state(n, m)
+        self.state = self.model.start(n, m)
         self.plant.reset()
         self.last_command = np.zeros((n, m))
         self._measured = (np.zeros(m), np.zeros(m))
@@ -86,7 +88,7 @@ class EmulatedPS:
         out_shape = np.shape(du_cmd)  # a node passes (m,), the simulator (n, m)
         du_cmd = np.asarray(du_cmd, dtype=float).reshape(self.plant.shape)
         self.last_command = du_cmd
-        self.state = self.model.advance(self.state, self.plant.advance(du_cmd))
+        self.state = self.model.advance(self.state, self.plant.advance(du_cmd), self.dt)
         disp, force = self.state.du, self.state.r
         if self.noise.displacement_std:
             disp = disp + self.rng.normal(0.0, self.noise.displacement_std, disp.shape)

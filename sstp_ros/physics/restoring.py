@@ -1,11 +1,13 @@
-"""Restoring-force models of a PS element: linear, Bouc-Wen, Bouc-Wen with stiffness decay.
+"""Restoring-force models of a PS element: linear, Bouc-Wen (with stiffness decay), a Maxwell
+viscous damper, models side by side, and any OpenSees material (``physics.opensees_material``).
 
-All models are rate independent, so a step is integrated along the elongation path from the
-previous to the new displacement (linear in between), with RK4 sub-steps small compared with
-the yield displacement. Arrays are (n, m): n independent tests (batch) by m PS elements. The
-state carries the dissipated energy E' = r du' so that loop area is an output, not a guess.
-Each (test, element) gets its own sub-step count, so a batch gives bit-for-bit the results of
-running its tests one by one.
+A step is integrated along the elongation path from the previous to the new displacement,
+linear in between and covered in ``dt``: the rate-independent models ignore ``dt`` (RK4
+sub-steps small compared with the yield displacement), the damper sees the velocity
+(du_new - du) / dt, so the caller's clock is the specimen's clock. Arrays are (n, m): n
+independent tests (batch) by m PS elements. The state carries the dissipated energy
+E' = r du' so that loop area is an output, not a guess. Each (test, element) gets its own
+sub-step count, so a batch gives bit-for-bit the results of running its tests one by one.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from typing import Protocol
 import numpy as np
 from numba import njit
 
-from sstp_ros.config import BoucWenConfig, LinearConfig
+from sstp_ros.config import RestoringConfig
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,6 +28,7 @@ class SpecimenState:
     r: np.ndarray  # restoring force [N]
     s: np.ndarray  # running peak of |du| [m] (damage memory)
     energy: np.ndarray  # dissipated energy, integral of r d(du) [J]
+    inner: object = None  # a model's own state: the parts' states, OpenSees material tags
 
 
 def virgin_state(n: int, m: int) -> SpecimenState:
@@ -34,21 +37,38 @@ def virgin_state(n: int, m: int) -> SpecimenState:
 
 
 class RestoringModel(Protocol):
-    def advance(self, state: SpecimenState, du_new: np.ndarray) -> SpecimenState: ...
+    rate_dependent: bool
+
+    def start(self, n: int, m: int) -> SpecimenState:
+        """The virgin specimens of n tests by m elements."""
+        ...
+
+    def advance(self, state: SpecimenState, du_new: np.ndarray, dt: float) -> SpecimenState:
+        """The state after elongating linearly from ``state.du`` to ``du_new`` in ``dt`` [s]."""
+        ...
+
+
+class _Virgin:
+    """A model whose whole state is a :class:`SpecimenState`."""
+
+    rate_dependent = False
+
+    def start(self, n: int, m: int) -> SpecimenState:
+        return virgin_state(n, m)
 
 
 @dataclass(frozen=True)
-class LinearElastic:
+class LinearElastic(_Virgin):
     k: np.ndarray  # (m,)
 
-    def advance(self, state: SpecimenState, du_new: np.ndarray) -> SpecimenState:
+    def advance(self, state: SpecimenState, du_new: np.ndarray, dt: float) -> SpecimenState:
         r = self.k * du_new
         energy = state.energy + 0.5 * (state.r + r) * (du_new - state.du)
         return SpecimenState(du_new, r, np.maximum(state.s, np.abs(du_new)), energy)
 
 
 @dataclass(frozen=True)
-class BoucWen:
+class BoucWen(_Virgin):
     """r' = (A f(s) - (beta sign(du' r) + gamma) |r|^n) du'; f = 1 for the classical model."""
 
     A: np.ndarray
@@ -79,7 +99,7 @@ class BoucWen:
         """f(s): 1 up to du1, linear down to alpha at du2, alpha beyond."""
         return 1.0 - self._slope * np.minimum(np.maximum(s - self._du1, 0.0), self._width)
 
-    def advance(self, state: SpecimenState, du_new: np.ndarray) -> SpecimenState:
+    def advance(self, state: SpecimenState, du_new: np.ndarray, dt: float) -> SpecimenState:
         du_new = np.ascontiguousarray(du_new, dtype=float)
         r, s, e = _bouc_wen_advance(
             state.du, du_new, state.r, state.s, state.energy,
@@ -145,17 +165,112 @@ def _bouc_wen_advance(du0, du1n, r0, s0, e0, A, beta, gamma, nexp, du1, width, s
     return r_out, s_out, e_out
 
 
-def build_restoring(cfgs: Sequence[BoucWenConfig | LinearConfig]) -> BoucWen | LinearElastic:
-    """One vectorised model over the m elements (they must share a model type)."""
+@dataclass(frozen=True)
+class ViscousDamper(_Virgin):
+    """Maxwell damper (OpenSees ``ViscousDamper``): spring K in series with the dashpot
+    F = C sign(v_d) |v_d|^alpha, so r' = K (v - sign(r) |r / C|^(1/alpha)).
+
+    The elongation rate v is constant over a step (the linear path in ``dt``); RK4 sub-steps
+    keep h below half the relaxation time at the step's largest force.
+    """
+
+    K: np.ndarray
+    C: np.ndarray
+    alpha: np.ndarray
+    rate_dependent = True
+
+    def advance(self, state: SpecimenState, du_new: np.ndarray, dt: float) -> SpecimenState:
+        du_new = np.ascontiguousarray(du_new, dtype=float)
+        r, e = _maxwell_advance(state.du, du_new, state.r, state.energy, float(dt),
+                                self.K, self.C, self.alpha)
+        return SpecimenState(du_new, r, np.maximum(state.s, np.abs(du_new)), e)
+
+
+@njit(cache=True, inline="always")
+def _maxwell_rate(r, v, K, C, inv_alpha):
+    """d(r, E)/dt of the Maxwell damper at force r under elongation rate v."""
+    return K * (v - _sign(r) * abs(r / C) ** inv_alpha), r * v
+
+
+@njit(cache=True)
+def _maxwell_advance(du0, du1n, r0, e0, dt, K, C, alpha):
+    """RK4 in time of each (test, element), its own sub-step count each (as Bouc-Wen's)."""
+    n, m = du0.shape
+    r_out, e_out = np.empty((n, m)), np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            k_, c_, ia = K[j], C[j], 1.0 / alpha[j]
+            v = (du1n[i, j] - du0[i, j]) / dt
+            r_max = max(abs(r0[i, j]), c_ * abs(v) ** alpha[j])
+            stiff = k_ * ia / c_ * (r_max / c_) ** (ia - 1.0)  # -d(r')/dr at r_max
+            n_sub = min(100_000, max(1, int(np.ceil(2.0 * dt * stiff))))
+            h = dt / n_sub
+            r, e = r0[i, j], e0[i, j]
+            for _ in range(n_sub):
+                k1r, k1e = _maxwell_rate(r, v, k_, c_, ia)
+                k2r, k2e = _maxwell_rate(r + 0.5 * h * k1r, v, k_, c_, ia)
+                k3r, k3e = _maxwell_rate(r + 0.5 * h * k2r, v, k_, c_, ia)
+                k4r, k4e = _maxwell_rate(r + h * k3r, v, k_, c_, ia)
+                r += h * (k1r + 2.0 * k2r + 2.0 * k3r + k4r) / 6.0
+                e += h * (k1e + 2.0 * k2e + 2.0 * k3e + k4e) / 6.0
+            r_out[i, j], e_out[i, j] = r, e
+    return r_out, e_out
+
+
+@dataclass(frozen=True)
+class Parallel:
+    """Models side by side under one actuator: one elongation, the forces and energies add."""
+
+    parts: tuple[RestoringModel, ...]
+
+    @property
+    def rate_dependent(self) -> bool:
+        return any(p.rate_dependent for p in self.parts)
+
+    def start(self, n: int, m: int) -> SpecimenState:
+        z = np.zeros((n, m))
+        return SpecimenState(z, z.copy(), z.copy(), z.copy(),
+                             tuple(p.start(n, m) for p in self.parts))
+
+    def advance(self, state: SpecimenState, du_new: np.ndarray, dt: float) -> SpecimenState:
+        inner = tuple(p.advance(st, du_new, dt) for p, st in zip(self.parts, state.inner,
+                                                                  strict=True))
+        return SpecimenState(inner[0].du, sum(st.r for st in inner),
+                             np.maximum(state.s, np.abs(inner[0].du)),
+                             sum(st.energy for st in inner), inner)
+
+
+def build_restoring(cfgs: Sequence[RestoringConfig], keys: Sequence[str] | None = None,
+                    ) -> RestoringModel:
+    """One vectorised model over the m elements (they must share a model type); ``keys``
+    (``specimen.0.hs_model``, ...) name them in errors (an OpenSees material OpenSees refuses).
+    """
+    keys = list(keys) if keys is not None else [f"specimen.{j}" for j in range(len(cfgs))]
     kinds = {c.type for c in cfgs}
     if len(kinds) != 1:
         raise ValueError(f"PS elements must share one restoring-model type, got {sorted(kinds)}")
-    if kinds == {"linear"}:
-        return LinearElastic(np.array([c.k for c in cfgs]))
 
     def col(get):
         return np.array([get(c) for c in cfgs], dtype=float)
 
+    kind = kinds.pop()
+    if kind == "linear":
+        return LinearElastic(col(lambda c: c.k))
+    if kind == "viscous_damper":
+        return ViscousDamper(K=col(lambda c: c.K), C=col(lambda c: c.C),
+                             alpha=col(lambda c: c.alpha))
+    if kind == "opensees":
+        from sstp_ros.physics.opensees_material import OpenSeesMaterial
+
+        return OpenSeesMaterial(tuple(cfgs), tuple(keys))
+    if kind == "parallel":
+        counts = {len(c.parts) for c in cfgs}
+        if len(counts) != 1:
+            raise ValueError(f"{', '.join(keys)}: parallel specimens of the PS elements must "
+                             "have the same number of parts")
+        return Parallel(tuple(
+            build_restoring([c.parts[i] for c in cfgs], [f"{k}.parts.{i}" for k in keys])
+            for i in range(counts.pop())))
     return BoucWen(
         A=col(lambda c: c.A),
         beta=col(lambda c: c.beta),

@@ -160,7 +160,7 @@ def simulate_servo(
     lab = not ideal
     ps = EmulatedPS.from_config(cfg, "hs", ideal=ideal, seed=seed, dt=settings.wall_period)
     m = structure.n_act
-    comp = (make_compensator(cfg.compensation, cfg.simulation.dt, (1, m))
+    comp = (make_compensator(cfg.compensation, cfg.simulation.dt, (1, m), time_scale)
             if lab and compensation else NoCompensation((1, m)))
     loop = ServoLoop(ServoClock(settings, np.zeros(m)), ps, ps.limits)
     tracker = ResponseTracker(1, m)

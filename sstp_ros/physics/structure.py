@@ -75,7 +75,17 @@ class Structure:
 
 
 def initial_tangent(model_cfg) -> float:
-    """Tangent of a virgin PS element at zero force: A for Bouc-Wen, k for linear."""
+    """Static tangent of a virgin PS element at zero force (the linear structure's modes and
+    damping): A for Bouc-Wen, k for linear, 0 for a damper (a Maxwell element carries no
+    static load), the sum of parallel parts, OpenSees's own for an OpenSees material."""
+    if model_cfg.type == "parallel":
+        return sum(initial_tangent(p) for p in model_cfg.parts)
+    if model_cfg.type == "viscous_damper":
+        return 0.0
+    if model_cfg.type == "opensees":
+        from sstp_ros.physics.opensees_material import initial_tangent as opensees_tangent
+
+        return opensees_tangent(model_cfg)
     return float(model_cfg.A if model_cfg.type == "bouc_wen" else model_cfg.k)
 
 
