@@ -21,7 +21,7 @@ from pathlib import Path
 import yaml
 
 from sstp_ros.campaign import load_campaign
-from sstp_ros.hs_test import live_spec, node_env, ros_args
+from sstp_ros.hs_test import live_spec, node_env, refuse_lock_step_rate, ros_args
 from sstp_ros.nodes.realtime import launcher_env
 from sstp_ros.processes import (
     NodeSpec,
@@ -50,6 +50,7 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
         from sstp_ros.nodes.live import check_port
 
         check_port(live)
+    refuse_lock_step_rate(ecfg, time_scale)
     ps_paced = time_scale > 0 and ps == "emulator"  # the shipped PS's servo clock paces
     if ps_paced:  # its clock must fit the NS step: refused before anything starts
         from sstp_ros.physics.servo import servo_settings

@@ -80,15 +80,25 @@ def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
         from sstp_ros.nodes.live import check_port
 
         check_port(opts.live)
-    if opts.time_scale == 0 and cfg.rate_dependent and not opts.lock_step_rate:
-        raise ValueError(f"specimen {', '.join(cfg.rate_dependent)} is rate dependent: a "
-                         "lock-step test would load it at the pace of the computation; give "
-                         "--time-scale S > 0 (real time), or --lock-step-rate to run it on "
-                         "simulated time (velocity of one NS step per dt)")
+    if not opts.lock_step_rate:
+        refuse_lock_step_rate(cfg, opts.time_scale)
+    if opts.ps == "emulator":  # an OpenSees material OpenSees refuses, before nodes start
+        from sstp_ros.physics.emulator import specimen_model
+
+        specimen_model(cfg, "hs")
     if opts.time_scale > 0 and opts.ps == "emulator":  # the PS's servo clock must fit
         from sstp_ros.physics.servo import servo_settings
 
         servo_settings(cfg, opts.time_scale)
+
+
+def refuse_lock_step_rate(cfg: ExperimentConfig, time_scale: float) -> None:
+    """A rate-dependent specimen in lock-step would be loaded at the computation's pace."""
+    if time_scale == 0 and cfg.rate_dependent:
+        raise ValueError(f"specimen {', '.join(cfg.rate_dependent)} is rate dependent: a "
+                         "lock-step test would load it at the pace of the computation; give "
+                         "--time-scale S > 0 (real time), or (sstp hs-test) --lock-step-rate "
+                         "to run it on simulated time (one NS step per dt)")
 
 
 def ros_args(params: dict[str, object]) -> list[str]:

@@ -10,9 +10,11 @@ nodes never import this module at import time; only what runs an OpenSees model 
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import functools
 import importlib.util
+import os
 from pathlib import Path
 from types import ModuleType
 
@@ -36,4 +38,13 @@ def opensees() -> ModuleType:
             ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
     import openseespy.opensees as ops
 
+    atexit.register(_quiet_exit)  # runs before the library's own teardown
     return ops
+
+
+def _quiet_exit() -> None:
+    """OpenSees's teardown writes "Process 0 Terminating" to stderr at every exit; a command's
+    stderr is one line that names its problem (sstp_ros.errors), so the fd goes quiet once
+    Python has said all it had to."""
+    with open(os.devnull, "wb") as null:
+        os.dup2(null.fileno(), 2)

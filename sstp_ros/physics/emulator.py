@@ -17,6 +17,14 @@ IDEAL_ACTUATOR = ActuatorConfig()
 NO_NOISE = NoiseConfig()
 
 
+def specimen_model(cfg: ExperimentConfig, model: str = "hs") -> RestoringModel:
+    """The restoring model of the PS elements' ``hs_model`` or ``cs_model``; InputError naming
+    the key when OpenSees refuses a material."""
+    key = f"{model}_model"
+    return build_restoring([getattr(e, key) for e in cfg.specimen],
+                           [f"specimen.{j}.{key}" for j in range(len(cfg.specimen))])
+
+
 class EmulatedPS:
     """Batch of n emulated specimens with m actuators each; one call per HS step."""
 
@@ -49,10 +57,8 @@ class EmulatedPS:
         """model 'hs' = the degrading specimen, 'cs' = the classical model of it; ``dt``: time
         per call of :meth:`respond` (default the NS step; a servo tick in real time), the
         clock a rate-dependent specimen feels."""
-        key = f"{model}_model"
         return cls(
-            build_restoring([getattr(e, key) for e in cfg.specimen],
-                            [f"specimen.{j}.{key}" for j in range(len(cfg.specimen))]),
+            specimen_model(cfg, model),
             tuple(e.name for e in cfg.specimen),
             cfg.simulation.dt if dt is None else dt,
             actuator=IDEAL_ACTUATOR if ideal else cfg.actuator,

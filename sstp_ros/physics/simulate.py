@@ -193,3 +193,26 @@ def simulate_servo(
     result = SimulationResult(tracker.summary(), ns.n_steps, {},
                               {k: np.array([v]) for k, v in crit.items()})
     return result, counters
+
+
+def drive_servo(cfg: ExperimentConfig, targets: np.ndarray, time_scale: float,
+                ideal: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The HS specimen on the servo clock along a given target stream (T, m), one target per
+    NS step, each sent when the previous was answered: the measured (du, r), (T, m) each.
+
+    No structure: what a specimen feels from the clock alone (a damper at time scale S sees
+    the targets' velocity / S)."""
+    from sstp_ros.physics.servo import ServoClock, ServoLoop, servo_settings
+
+    settings = servo_settings(cfg, time_scale, timeout=0.0)
+    ps = EmulatedPS.from_config(cfg, "hs", ideal=ideal, dt=settings.wall_period)
+    targets = np.asarray(targets, dtype=float)
+    loop = ServoLoop(ServoClock(settings, np.zeros(targets.shape[1])), ps, ps.limits)
+    du, r = np.empty_like(targets), np.empty_like(targets)
+    for k, target in enumerate(targets):
+        loop.clock.push(target, k + 1)
+        answers = []
+        while not answers:
+            answers = loop.tick()
+        du[k], r[k] = answers[0][1], answers[0][2]
+    return du, r
