@@ -19,14 +19,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "test"))  # the damper-on-the-clock case of the tests
+sys.path.insert(0, str(ROOT / "bench"))
 
+from servo_targets import load, sstp  # noqa: E402
 from test_opensees_specimen import damper_peak_force  # noqa: E402
 
 from sstp_ros.config import PACKAGE_CONFIG_DIR, load_experiment  # noqa: E402
@@ -36,17 +37,14 @@ DAMPER = PACKAGE_CONFIG_DIR / "structure_2dof_damper.yaml"
 RESPONSES = ("peak_du", "peak_r", "energy")
 
 
-def load() -> str:
-    return " ".join(Path("/proc/loadavg").read_text().split()[:3])
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vp", type=float, default=0.44)
     ap.add_argument("--tp", type=float, default=2.20)
-    ap.add_argument("--skip", default="", help="comma-separated parts to skip (1, 2, 3)")
+    ap.add_argument("--skip", type=lambda text: {int(s) for s in text.split(",") if s},
+                    default=set(), help="parts to skip, comma-separated (1, 2, 3)")
     args = ap.parse_args()
-    skip = {int(s) for s in args.skip.split(",") if s}
+    skip = args.skip
     cfg = load_experiment(DAMPER)
     out: dict[str, object] = {"loadavg_start": load(), "vp": args.vp, "tp": args.tp}
     offline = {}
@@ -55,15 +53,8 @@ def main() -> int:
         offline[scale] = {k: float(v[0]) for k, v in (res.responses | res.tracking).items()}
     if 1 not in skip:
         for scale in (1.0, 2.0):
-            run = subprocess.run(
-                [sys.executable, "-m", "sstp_ros.cli", "hs-test", "--config", str(DAMPER),
-                 "--vp", str(args.vp), "--tp", str(args.tp), "--time-scale", str(scale),
-                 "--watchdog-timeout", "1.0", "--json"],
-                capture_output=True, text=True, timeout=600, cwd=ROOT)
-            try:
-                live = json.loads(run.stdout.splitlines()[-1])
-            except (IndexError, json.JSONDecodeError):
-                live = {"ok": False, "reason": run.stderr[-400:]}
+            live = sstp("hs-test", "--config", str(DAMPER), "--vp", str(args.vp), "--tp",
+                        str(args.tp), "--time-scale", str(scale), "--watchdog-timeout", "1.0")
             rel = ({k: abs(live[k] / offline[scale][k] - 1) for k in RESPONSES}
                    if live.get("ok") else None)
             out[f"1_realtime_S{scale:g}"] = {
@@ -71,7 +62,8 @@ def main() -> int:
                                                   "J2_rms_pct", "J3_peak_pct", "rate_dependent",
                                                   "time_base", "servo_held_ticks",
                                                   "servo_late_targets")},
-                "offline": offline[scale], "relative_difference": rel, "loadavg_after": load()}
+                "offline": offline[scale], "relative_difference": rel,
+                "loadavg_after": live["loadavg_after"]}
             print(json.dumps({"1": out[f"1_realtime_S{scale:g}"]}), flush=True)
     if 2 not in skip:
         part = {}

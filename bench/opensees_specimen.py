@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import tempfile
 import time
@@ -29,6 +28,9 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from servo_targets import load, sstp  # noqa: E402
 
 from sstp_ros.config import PACKAGE_CONFIG_DIR, load_experiment, parse_experiment  # noqa: E402
 from sstp_ros.physics.emulator import EmulatedPS  # noqa: E402
@@ -45,10 +47,6 @@ SPECIMENS = {
     "opensees ViscousDamper": {"type": "opensees", "material": "ViscousDamper",
                                "params": [5.0e6, 1.5e4, 0.35]},
 }
-
-
-def load() -> str:
-    return " ".join(Path("/proc/loadavg").read_text().split()[:3])
 
 
 def experiment(hs_model: dict | None) -> dict:
@@ -78,9 +76,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=20000)
     ap.add_argument("--duration", type=float, default=10.0, help="simulated s of each run")
-    ap.add_argument("--skip", default="", help="comma-separated parts to skip (1, 2)")
+    ap.add_argument("--skip", type=lambda text: {int(s) for s in text.split(",") if s},
+                    default=set(), help="parts to skip, comma-separated (1, 2)")
     args = ap.parse_args()
-    skip = {int(s) for s in args.skip.split(",") if s}
+    skip = args.skip
     out: dict[str, object] = {"loadavg_start": load()}
     if 1 not in skip:
         floor = measure(1000.0, args.ticks / 1000.0)
@@ -109,16 +108,10 @@ def main() -> int:
             for name, model in (("opensees BoucWen", BOUC_WEN_OPENSEES), ("built-in", None)):
                 path = Path(tmp) / "experiment.yaml"
                 path.write_text(yaml.safe_dump(experiment(model)))
-                run = subprocess.run(
-                    [sys.executable, "-m", "sstp_ros.cli", "bench", "loop", "--config",
-                     str(path), "--rate", "1000", "--servo-rate", "1000", "--duration",
-                     str(args.duration), "--time-scale", "1", "--json"],
-                    capture_output=True, text=True, timeout=600, cwd=ROOT)
-                try:
-                    r = json.loads(run.stdout.splitlines()[-1])
-                except (IndexError, json.JSONDecodeError):
-                    r = {"ok": False, "reason": run.stderr[-400:]}
-                runs[name] = {k: r.get(k) for k in keys} | {"loadavg_after": load()}
+                r = sstp("bench", "loop", "--config", str(path), "--rate", "1000",
+                         "--servo-rate", "1000", "--duration", str(args.duration),
+                         "--time-scale", "1")
+                runs[name] = {k: r.get(k) for k in (*keys, "loadavg_after")}
                 print(json.dumps({"2": {name: runs[name]}}), flush=True)
         out["2_held_ticks_1khz"] = runs
     print(json.dumps(out, indent=1))
