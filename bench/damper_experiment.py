@@ -22,6 +22,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "test"))  # the damper-on-the-clock case of the tests
@@ -32,6 +34,7 @@ from test_opensees_specimen import damper_peak_force  # noqa: E402
 
 from sstp_ros.config import PACKAGE_CONFIG_DIR, load_experiment  # noqa: E402
 from sstp_ros.physics.simulate import simulate_servo  # noqa: E402
+from sstp_ros.physics.tracking import TRACKING_NAMES  # noqa: E402
 
 DAMPER = PACKAGE_CONFIG_DIR / "structure_2dof_damper.yaml"
 RESPONSES = ("peak_du", "peak_r", "energy")
@@ -77,12 +80,13 @@ def main() -> int:
         print(json.dumps({"2": part}), flush=True)
     if 3 not in skip:
         track = {}
-        for scale in (1.0, 2.0):
-            for comp in (True, False):
-                res, _ = simulate_servo(cfg, args.vp, args.tp, scale, seed=0,
-                                        compensation=comp, latency_ticks=1)
-                track[f"S{scale:g}_{'compensated' if comp else 'uncompensated'}"] = {
-                    k: round(float(v[0]), 3) for k, v in res.tracking.items()}
+        for scale in (1.0, 2.0):  # compensated: the offline runs above
+            res, _ = simulate_servo(cfg, args.vp, args.tp, scale, seed=0, compensation=False,
+                                    latency_ticks=1)
+            for comp, crit in (("compensated", offline[scale]), ("uncompensated",
+                                                                  res.tracking)):
+                track[f"S{scale:g}_{comp}"] = {k: round(float(np.ravel(crit[k])[0]), 3)
+                                               for k in TRACKING_NAMES}
         out["3_tracking"] = track
         print(json.dumps({"3": track}), flush=True)
     print(json.dumps(out, indent=1))

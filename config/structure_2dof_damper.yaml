@@ -28,7 +28,7 @@ specimen:
 ground_motion: {type: pulse, gamma_p: 2.41, nu: 2.56, t0: null}
 
 simulation:
-  dt: 0.001                          # s
+  dt: 0.005                          # s: 5 servo ticks per NS step (N = 5, docs/performance.md)
   duration: 20.0                     # s
   integrator: central_difference
 
