@@ -32,7 +32,12 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from servo_targets import load, sstp  # noqa: E402
 
-from sstp_ros.config import PACKAGE_CONFIG_DIR, load_experiment, parse_experiment  # noqa: E402
+from sstp_ros.config import (  # noqa: E402
+    PACKAGE_CONFIG_DIR,
+    load_experiment,
+    parse_experiment,
+    read_yaml,
+)
 from sstp_ros.physics.emulator import EmulatedPS  # noqa: E402
 from sstp_ros.udp_floor import measure  # noqa: E402
 
@@ -50,7 +55,7 @@ SPECIMENS = {
 
 
 def experiment(hs_model: dict | None) -> dict:
-    data = yaml.safe_load((PACKAGE_CONFIG_DIR / "structure_2dof.yaml").read_text())
+    data = read_yaml(PACKAGE_CONFIG_DIR / "structure_2dof.yaml")
     if hs_model is not None:
         data["specimen"][0]["hs_model"] = hs_model
     return data
