@@ -26,6 +26,7 @@ from sstp_ros.config import (
     ViscousDamperConfig,
     load_experiment,
     parse_experiment,
+    read_yaml,
 )
 from sstp_ros.errors import InputError
 from sstp_ros.physics.compensation import make_compensator
@@ -171,6 +172,21 @@ def test_lock_step_test_of_a_damper_is_refused_naming_the_time_scale():
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "--time-scale" in lines[0] and "act1" in lines[0], proc.stderr
+
+
+@pytest.mark.ros
+def test_lock_step_rate_runs_on_simulated_time_and_says_so(ros_env_vars, tmp_path):
+    data = read_yaml(DAMPER)
+    data["simulation"]["duration"] = 2.0
+    config = tmp_path / "damper.yaml"
+    config.write_text(yaml.safe_dump(data))
+    rc, out, err = hs_test(ros_env_vars, tmp_path, "--config", str(config), "--vp", str(VP),
+                           "--tp", str(TP), "--ideal", "--lock-step-rate", *RELAXED)
+    assert rc == 0, err
+    assert out["rate_dependent"] is True and out["time_base"].startswith("simulated"), out
+    offline = simulate(load_experiment(config), VP, TP, "hs").responses  # the structure's time
+    for key in RESPONSE_NAMES:
+        assert abs(out[key] - offline[key][0]) <= 1e-9 * abs(offline[key][0]), key
 
 
 @pytest.mark.parametrize("model, culprit", [
