@@ -60,6 +60,7 @@ class HSTestOptions:
     live: int | None = None  # port of a live view (``sstp live``) started with the test
     ps_servo: bool = False  # an external PS with its own servo clock paces a real-time test
     hardware: str = "emulator"  # the started PS's device (``emulator``, ``loopback``, a driver)
+    lock_step_rate: bool = False  # a rate-dependent specimen in lock-step, on simulated time
 
 
 def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
@@ -87,10 +88,25 @@ def check_lab_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
         from sstp_ros.nodes.live import check_port
 
         check_port(opts.live)
+    if not opts.lock_step_rate:
+        refuse_lock_step_rate(cfg, opts.time_scale)
+    if opts.ps == "emulator":  # an OpenSees material OpenSees refuses, before nodes start
+        from sstp_ros.physics.emulator import specimen_model
+
+        specimen_model(cfg, "hs")
     if opts.time_scale > 0 and opts.ps == "emulator":  # the PS's servo clock must fit
         from sstp_ros.physics.servo import servo_settings
 
         servo_settings(cfg, opts.time_scale)
+
+
+def refuse_lock_step_rate(cfg: ExperimentConfig, time_scale: float) -> None:
+    """A rate-dependent specimen in lock-step would be loaded at the computation's pace."""
+    if time_scale == 0 and cfg.rate_dependent:
+        raise ValueError(f"specimen {', '.join(cfg.rate_dependent)} is rate dependent: a "
+                         "lock-step test would load it at the pace of the computation; give "
+                         "--time-scale S > 0 (real time), or (sstp hs-test) --lock-step-rate "
+                         "to run it on simulated time (one NS step per dt)")
 
 
 def ros_args(params: dict[str, object]) -> list[str]:
@@ -377,7 +393,7 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             finally:
                 end_test(client, servo, procs, opts, result, test_id,
                          c.dt_to_ns(cfg.simulation.dt), since_ns)
-    return result | lab_results(opts, specimen, int(result.get("step") or 0))
+    return result | lab_results(cfg, opts, specimen, int(result.get("step") or 0))
 
 
 def lab_experiment(cfg: ExperimentConfig, opts: HSTestOptions) -> ExperimentConfig:
@@ -446,7 +462,8 @@ def end_test(client: LabClient, servo: PSServoFigures, procs: dict[str, NodeProc
     client.close()
 
 
-def lab_results(opts: HSTestOptions, specimen: str, steps: int) -> dict[str, object]:
+def lab_results(cfg: ExperimentConfig, opts: HSTestOptions, specimen: str,
+                steps: int) -> dict[str, object]:
     """What a result adds about the lab: live view, specimen, the bag and its completeness
     (the recorder closed it on SIGINT when ``running_nodes`` stopped it)."""
     out: dict[str, object] = {}
@@ -454,10 +471,20 @@ def lab_results(opts: HSTestOptions, specimen: str, steps: int) -> dict[str, obj
         out["live"] = f"ws://127.0.0.1:{opts.live}"
     if specimen:
         out["specimen"] = specimen
+    if cfg.rate_dependent:
+        out.update(rate_dependent=True, time_base=time_base(cfg, opts.time_scale))
     if opts.record:
         out["bag"] = str(opts.record)
         out.update(recorded_streams(opts.record, steps))
     return out
+
+
+def time_base(cfg: ExperimentConfig, time_scale: float) -> str:
+    """The clock a rate-dependent specimen was loaded on (what its forces mean)."""
+    if time_scale > 0:
+        return (f"wall clock: servo ticks of {1e3 / cfg.servo.rate_hz:g} ms, velocities "
+                f"1/{time_scale:g} of the structure's")
+    return f"simulated: one NS step of {cfg.simulation.dt:g} s per command (lock-step)"
 
 
 def live_spec(port: int, env: dict[str, str]) -> NodeSpec:

@@ -247,5 +247,5 @@ def run_site(cfg: ExperimentConfig, opts: SiteOptions) -> dict:
                 end_test(client, servo, procs, lab, result, test_id, dt_ns, since_ns,
                          release=backend.close)
     log(f"test {test_id!r} {'done' if result['ok'] else 'ended: ' + result['reason']}")
-    return result | lab_results(lab, specimen, backend.step)
+    return result | lab_results(cfg, lab, specimen, backend.step)
 
