@@ -45,6 +45,8 @@ class IncompleteRecord(RuntimeError):
 Response = Literal["peak_du", "peak_r", "energy"]
 # (test id, vp, tp, noise seed) -> the three HS responses, plus extra keys kept with the test
 HSRunner = Callable[[int, float, float, int], dict]
+# (test id, vp, tp) -> the three CS responses (default: the built-in NS, `cs_responses`)
+CSRunner = Callable[[int, float, float], dict]
 
 
 class ProtocolConfig(StrictModel):
@@ -87,8 +89,16 @@ class ReportConfig(StrictModel):
     figures: bool = True
 
 
+class NSConfig(StrictModel):
+    """An OpenSees model as the NS (docs/opensees.md): run per test, HS and CS alike."""
+
+    opensees: str  # openseespy script, relative to the campaign file
+    timeout: Annotated[float, Field(gt=0)] = 600.0  # s per test run of the script
+
+
 class CampaignConfig(StrictModel):
     experiment: str = "structure_2dof.yaml"  # relative to the campaign file
+    ns: NSConfig | None = None  # None: the built-in NS (the experiment's structure)
     protocol: ProtocolConfig = ProtocolConfig()
     hs: HSConfig = HSConfig()
     report: ReportConfig = ReportConfig()
@@ -102,6 +112,12 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, ExperimentConfig]:
         raise ConfigError(format_validation_error(path, exc)) from None
     exp = Path(ccfg.experiment)
     ecfg = load_experiment(exp if exp.is_absolute() else path.parent / exp)
+    if ccfg.ns is not None:
+        from sstp_ros.opensees_ns import check_script
+
+        script = Path(ccfg.ns.opensees)
+        check_script(script if script.is_absolute() else path.parent / script,
+                     f"{path}: ns.opensees")
     p = ccfg.protocol
     n_init = initial_design_size(p.stopping, p.n_init, d=2)  # the pulse's (Vp, Tp)
     if p.max_tests < n_init:
@@ -157,12 +173,14 @@ class Campaign:
         resume: bool = False,
         retry_on: tuple[type[BaseException], ...] = (),
         on_failure: Callable[[int, int, str], None] | None = None,
+        cs_runner: CSRunner | None = None,
     ):
         self.ccfg, self.ecfg = ccfg, ecfg
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.path = self.out_dir / "campaign.json"
         self.hs_runner = hs_runner
+        self.cs_runner = cs_runner or (lambda _id, vp, tp: cs_responses(ecfg, vp, tp))
         #: exceptions of the runner that mean "this HS test failed, run it again"
         self.retry_on = retry_on
         #: called (test id, attempt, reason) after a failed attempt, before the retry (e.g.
@@ -207,7 +225,8 @@ class Campaign:
             result, attempts = self._run_with_retries(test_id, vp, tp, seed, start)
             hs = {k: float(result[k]) for k in RESPONSE_NAMES}
             extra = {k: v for k, v in result.items() if k not in RESPONSE_NAMES}
-            cs = cs_responses(self.ecfg, vp, tp)
+            cs_result = self.cs_runner(test_id, vp, tp)
+            cs = {k: float(cs_result[k]) for k in RESPONSE_NAMES}
             delta = discrepancies(hs, cs, self.ccfg.protocol.discrepancy)
             self.sstp.tell(x, delta)
             self.tests.append({

@@ -66,8 +66,10 @@ ops.rayleigh(a0, 0.0, a1, 0.0)
 ops.timeSeries("Path", 1, "-dt", dt, "-filePath", record)
 ops.pattern("UniformExcitation", 1, 1, "-accel", 1)
 
-ops.recorder("Element", "-file", str(out / "ps_deformation.txt"), "-precision", 16, "-time", "-ele", 3, "deformation")
-ops.recorder("Node", "-file", str(out / "nodes.txt"), "-precision", 16, "-time", "-node", 1, 2, "-dof", 1, "disp")
+ops.recorder("Element", "-file", str(out / "ps_deformation.txt"), "-precision", 16, "-time",
+             "-ele", 3, "deformation")
+ops.recorder("Node", "-file", str(out / "nodes.txt"), "-precision", 16, "-time",
+             "-node", 1, 2, "-dof", 1, "disp")
 
 # explicit: each step's displacement is known before the specimen answers (no iterations)
 ops.constraints("Plain")
