@@ -115,9 +115,12 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, ExperimentConfig]:
     if ccfg.ns is not None:
         from sstp_ros.opensees_ns import check_script
 
-        script = Path(ccfg.ns.opensees)
-        check_script(script if script.is_absolute() else path.parent / script,
-                     f"{path}: ns.opensees")
+        check_script(ns_script(ccfg, path), f"{path}: ns.opensees")
+        if ecfg.compensation.method != "none":
+            raise ConfigError(f"{path}: ns.opensees with compensation.method = "
+                              f"{ecfg.compensation.method!r} in {ccfg.experiment}: delay "
+                              "compensation belongs to the built-in NS; the OpenSees model "
+                              "commands the site directly (set it to none)")
     p = ccfg.protocol
     n_init = initial_design_size(p.stopping, p.n_init, d=2)  # the pulse's (Vp, Tp)
     if p.max_tests < n_init:
@@ -125,6 +128,12 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, ExperimentConfig]:
         raise ConfigError(f"{path}: protocol.max_tests = {p.max_tests} is smaller than the "
                           f"initial design, protocol.n_init = {n_init}{default}")
     return ccfg, ecfg
+
+
+def ns_script(ccfg: CampaignConfig, config_path: str | Path) -> Path:
+    """The OpenSees NS script of a campaign (``ns.opensees``, relative to the campaign file)."""
+    script = Path(ccfg.ns.opensees)
+    return (script if script.is_absolute() else Path(config_path).parent / script).resolve()
 
 
 def noise_seed(campaign_seed: int, test_id: int) -> int:
@@ -337,6 +346,12 @@ def run_offline(config: str | Path, out_dir: str | Path, *, resume: bool = False
     ccfg, ecfg = load_campaign(config)
     if seed is not None:
         ccfg = ccfg.model_copy(update={"protocol": ccfg.protocol.model_copy(update={"seed": seed})})
-    campaign = Campaign(ccfg, ecfg, Path(out_dir), offline_hs_runner(ecfg, ccfg.hs.ideal), resume)
+    hs_runner, cs_runner = offline_hs_runner(ecfg, ccfg.hs.ideal), None
+    if ccfg.ns is not None:  # the lab's OpenSees model, against in-process sites
+        from sstp_ros.opensees_ns import OpenSeesScript, offline_runners
+
+        script = OpenSeesScript(ns_script(ccfg, config), ccfg.ns.timeout)
+        hs_runner, cs_runner = offline_runners(script, ecfg, ccfg.hs.ideal, Path(out_dir))
+    campaign = Campaign(ccfg, ecfg, Path(out_dir), hs_runner, resume, cs_runner=cs_runner)
     campaign.run(progress)
     return write_campaign_report(campaign, cached_mc_map(ecfg, ccfg.report.mc_grid, mc_cache))

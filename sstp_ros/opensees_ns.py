@@ -16,17 +16,21 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 import sstp_ros
+from sstp_ros.config import ExperimentConfig
 from sstp_ros.errors import InputError
 from sstp_ros.processes import NodeProcess, stop_node
+from sstp_ros.site.session import SiteBackend
 
 GROUND_MOTION_FILE = "ground_motion.txt"
 LOG_FILE = "opensees.log"
+SITE_LOG_FILE = "site.log"
 OPENSEES_EXIT_LINE = "Process 0 Terminating"  # what openseespy prints last, success or not
 
 
@@ -90,3 +94,89 @@ def _last_line(proc: NodeProcess) -> str:
     lines = [ln for ln in proc.log().splitlines()
              if ln.strip() and ln.strip() != OPENSEES_EXIT_LINE]
     return f": {lines[-1].strip()} (log {proc.log_path})" if lines else f" (log {proc.log_path})"
+
+
+def run_script_test(script: OpenSeesScript, cfg: ExperimentConfig, vp: float | None,
+                    tp: float | None, backend: SiteBackend, out_dir: Path,
+                    host: str = "127.0.0.1") -> dict:
+    """One test: the script's genericClient against a site over ``backend`` on a free port.
+
+    Returns the site's result (``ok``, ``reason``, trial counters, and the PS responses of the
+    imposed trials: peak_du, peak_r, energy) plus ``opensees``: the script's output folder.
+    Raises ScriptFailed when the script or the site did not complete the test.
+    """
+    from sstp_ros.physics.simulate import ground_acceleration
+    from sstp_ros.site.server import listen, run_test
+    from sstp_ros.site.session import DofMap, Session, ps_initial_tangents
+
+    def log(line: str) -> None:
+        with open(out_dir / SITE_LOG_FILE, "a") as fh:
+            fh.write(line + "\n")
+
+    session = Session(DofMap.from_experiment(cfg), ps_initial_tangents(cfg), backend)
+    listener = listen(host, 0)  # a free port: tests and campaigns never collide
+    started = time.monotonic()
+    try:
+        proc = script.start(ground_acceleration(cfg, vp, tp)[0], cfg.simulation.dt,
+                            cfg.simulation.duration, listener.getsockname()[1], out_dir, host)
+        try:
+            channel = _wait_client(listener, proc, script, started, log)
+            result = run_test(channel, listener, session, log)
+        finally:
+            script.finish(proc, started)
+    finally:
+        listener.close()
+    if not result["ok"]:
+        raise ScriptFailed(f"{script.path.name}: the site ended the test: {result['reason']}")
+    return {**result, "opensees": str(out_dir)}
+
+
+def _wait_client(listener, proc: NodeProcess, script: OpenSeesScript, started: float, log):
+    """The script's connection; ScriptFailed if it exits or overruns before connecting."""
+    from sstp_ros.site.server import accept
+
+    while True:
+        try:
+            return accept(listener, False, log, timeout=0.2)
+        except TimeoutError:
+            if not proc.alive():
+                raise ScriptFailed(f"{script.path.name} exited with {proc.popen.returncode} "
+                                   f"before connecting{_last_line(proc)}") from None
+            if time.monotonic() - started > script.timeout:
+                raise ScriptFailed(f"{script.path.name}: no connection after "
+                                   f"{script.timeout:.0f} s{_last_line(proc)}") from None
+
+
+def run_dir(out_dir: Path, test_id: int, kind: str) -> Path:
+    """Where a test's script run keeps its ground motion, recorders and logs."""
+    return out_dir / "opensees" / f"test_{test_id:03d}_{kind}"
+
+
+def site_figures(result: dict) -> dict:
+    """What a campaign keeps of a site's result beside the responses."""
+    return {k: result[k] for k in ("trials", "imposed_trials", "repeated_trials", "iterations",
+                                   "commits", "wall_s", "steps_per_s", "opensees")}
+
+
+def offline_runners(script: OpenSeesScript, cfg: ExperimentConfig, ideal: bool,
+                    out_dir: Path) -> tuple[Callable, Callable]:
+    """The campaign's (HS, CS) runners, both the script against an in-process site: the HS
+    on the emulated lab (``hs_model``, the actuator and noise unless ``ideal``, the test's
+    noise seed), the CS on the specimen's numerical model (``cs_model``, ideal)."""
+    from sstp_ros.physics.responses import RESPONSE_NAMES
+    from sstp_ros.site.specimen import SpecimenBackend
+
+    def split(result: dict) -> dict:
+        return {**{k: result[k] for k in RESPONSE_NAMES}, "site": site_figures(result)}
+
+    def hs(test_id: int, vp: float, tp: float, seed: int) -> dict:
+        backend = SpecimenBackend.from_experiment(cfg, "hs", ideal=ideal, seed=seed)
+        return split(run_script_test(script, cfg, vp, tp, backend,
+                                     run_dir(out_dir, test_id, "hs")))
+
+    def cs(test_id: int, vp: float, tp: float) -> dict:
+        backend = SpecimenBackend.from_experiment(cfg, "cs")
+        return split(run_script_test(script, cfg, vp, tp, backend,
+                                     run_dir(out_dir, test_id, "cs")))
+
+    return hs, cs

@@ -5,13 +5,17 @@ script with its one element line replaced by OpenSees's own ``zeroLength`` + ``B
 (alpha 0, ko = A, the same n, gamma and beta, Ao = 1, no degradation: the paper's CS).
 """
 
+import json
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
+from sstp_ros.campaign import cs_responses, load_campaign, offline_hs_runner, run_offline
 from sstp_ros.config import load_experiment
+from sstp_ros.errors import InputError
 from sstp_ros.opensees_ns import OpenSeesScript
 from sstp_ros.physics.responses import responses_from_history
 from sstp_ros.physics.simulate import ground_acceleration, simulate
@@ -64,3 +68,56 @@ def test_script_with_opensees_bouc_wen_is_the_builtin_cs(tmp_path):
     ours = {k: float(v[0]) for k, v in simulate(ecfg, vp, tp, "cs").responses.items()}
     theirs = opensees_bouc_wen(tmp_path, ecfg, vp, tp)
     assert max(relative(theirs, ours).values()) < 0.005, (theirs, ours)
+
+
+@pytest.fixture
+def opensees_campaign(tmp_path):
+    """config/opensees/campaign.yaml on a 2.5 s record, two tests, a 5 x 5 Monte Carlo map."""
+    exp = yaml.safe_load(EXPERIMENT.read_text())
+    exp["simulation"]["duration"] = 2.5
+    (tmp_path / "exp.yaml").write_text(yaml.safe_dump(exp))
+    camp = yaml.safe_load((ROOT / "config" / "opensees" / "campaign.yaml").read_text())
+    camp["experiment"] = "exp.yaml"
+    camp["ns"]["opensees"] = str(SCRIPT)
+    camp["protocol"].update(n_init=2, max_tests=2, min_tests=2, n_candidates=64)
+    camp["report"]["mc_grid"] = 5
+    path = tmp_path / "campaign.yaml"
+    path.write_text(yaml.safe_dump(camp))
+    return path
+
+
+def test_two_test_campaign_with_the_opensees_ns(opensees_campaign, tmp_path):
+    """Offline: every HS and CS response is the script's run against a site (lab emulated,
+    noise on; the numerical specimen), equal to the built-in NS's within 0.5 %; the report is
+    the built-in's; a resumed finished campaign runs nothing again."""
+    out = tmp_path / "out"
+    summary = run_offline(opensees_campaign, out, mc_cache=tmp_path / "cache")
+    data = json.loads((out / "campaign.json").read_text())
+    ccfg, ecfg = load_campaign(opensees_campaign)
+    builtin_hs = offline_hs_runner(ecfg, ccfg.hs.ideal)
+    n_steps = round(ecfg.simulation.duration / ecfg.simulation.dt)
+    assert len(data["tests"]) == 2
+    for t in data["tests"]:
+        assert t["site"]["imposed_trials"] == t["site"]["commits"] == n_steps
+        assert t["site"]["iterations"] == 0
+        hs = builtin_hs(t["id"], t["vp"], t["tp"], t["seed"])
+        assert max(relative(t["hs"], hs).values()) < 0.005, (t["hs"], hs)
+        cs = cs_responses(ecfg, t["vp"], t["tp"])
+        assert max(relative(t["cs"], cs).values()) < 0.005, (t["cs"], cs)
+        for kind in ("hs", "cs"):
+            assert (out / "opensees" / f"test_{t['id']:03d}_{kind}" / "nodes.txt").exists()
+    assert (out / "summary.md").exists()
+    assert len(summary["figures"]) == 5 and all(Path(f).exists() for f in summary["figures"])
+    before = (out / "opensees" / "test_001_hs" / "nodes.txt").stat().st_mtime_ns
+    again = run_offline(opensees_campaign, out, resume=True, mc_cache=tmp_path / "cache")
+    assert again["maxima"] == summary["maxima"]
+    assert (out / "opensees" / "test_001_hs" / "nodes.txt").stat().st_mtime_ns == before
+
+
+def test_campaign_names_a_missing_script_in_one_line(opensees_campaign, tmp_path):
+    bad = yaml.safe_load(opensees_campaign.read_text())
+    bad["ns"]["opensees"] = "nowhere.py"
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(bad))
+    with pytest.raises(InputError, match=r"bad\.yaml: ns\.opensees: .*nowhere\.py does not exist"):
+        load_campaign(path)
