@@ -1,8 +1,9 @@
 """``sstp campaign`` over DDS: what a launch file would do for the main job.
 
-Validates the campaign first (nothing starts on bad input), then starts the NS, the PS
-emulator (unless an external PS is used), the recorder (per-test bags) and the supervisor as
-separate processes on their own ROS_DOMAIN_ID, relays the supervisor's progress lines, and
+Validates the campaign first (nothing starts on bad input), then starts the NS (none when the
+campaign's NS is an OpenSees script: the supervisor runs it per test), the PS emulator (unless
+an external PS is used), the recorder (per-test bags) and the supervisor as separate
+processes on their own ROS_DOMAIN_ID, relays the supervisor's progress lines, and
 stops every process it started, by PID, whatever happens. NS and PS get the real-time
 settings of ``sstp hs-test`` (``realtime.launcher_env``; lock-step is pinned too).
 
@@ -63,15 +64,15 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     (out / "summary.json").unlink(missing_ok=True)
     env = node_env()
     node = [sys.executable, "-m", "sstp_ros.cli", "node"]
-    specs = [
-        NodeSpec("ns", [*node, "ns", *ros_args({"config": str(experiment)})],
-                 {**env, **launcher_env("ns", time_scale)}, ready_name="ns_integrator"),
-        NodeSpec("recorder", [*node, "recorder", "--idle", "--sync"], env),
-    ]
+    specs = [NodeSpec("recorder", [*node, "recorder", "--idle", "--sync"], env)]
+    if ccfg.ns is None:  # else the supervisor runs the OpenSees script per test
+        specs.insert(0, NodeSpec("ns", [*node, "ns", *ros_args({"config": str(experiment)})],
+                                 {**env, **launcher_env("ns", time_scale)},
+                                 ready_name="ns_integrator"))
     if ps == "emulator":
         ps_params = {"config": str(experiment), "ideal": ccfg.hs.ideal, "seed": 0,
                      "time_scale": float(time_scale)}
-        specs.insert(1, NodeSpec("ps", [*node, "ps", *ros_args(ps_params)],
+        specs.insert(len(specs) - 1, NodeSpec("ps", [*node, "ps", *ros_args(ps_params)],
                                  {**env, **launcher_env("ps", time_scale)}))
     supervisor = [*node, "supervisor", "--campaign", str(Path(config).resolve()),
                   "--experiment", str(experiment.resolve()), "--out", str(out.resolve()),

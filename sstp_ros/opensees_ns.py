@@ -98,12 +98,15 @@ def _last_line(proc: NodeProcess) -> str:
 
 def run_script_test(script: OpenSeesScript, cfg: ExperimentConfig, vp: float | None,
                     tp: float | None, backend: SiteBackend, out_dir: Path,
-                    host: str = "127.0.0.1") -> dict:
+                    host: str = "127.0.0.1", on_start: Callable[[str], None] | None = None
+                    ) -> dict:
     """One test: the script's genericClient against a site over ``backend`` on a free port.
 
-    Returns the site's result (``ok``, ``reason``, trial counters, and the PS responses of the
-    imposed trials: peak_du, peak_r, energy) plus ``opensees``: the script's output folder.
-    Raises ScriptFailed when the script or the site did not complete the test.
+    Returns the site's result (``ok``, trial counters, and the PS responses of the imposed
+    trials: peak_du, peak_r, energy) plus ``opensees``: the script's output folder.
+    ``on_start(client)`` runs after the handshake (the DDS site announces the test there).
+    Raises ScriptFailed when the site ended the test early (its reason: the script is then
+    stopped) or the script did not end cleanly.
     """
     from sstp_ros.physics.simulate import ground_acceleration
     from sstp_ros.site.server import listen, run_test
@@ -121,13 +124,17 @@ def run_script_test(script: OpenSeesScript, cfg: ExperimentConfig, vp: float | N
                             cfg.simulation.duration, listener.getsockname()[1], out_dir, host)
         try:
             channel = _wait_client(listener, proc, script, started, log)
-            result = run_test(channel, listener, session, log)
-        finally:
-            script.finish(proc, started)
+            hook = None if on_start is None else (lambda: on_start(channel.peer))
+            result = run_test(channel, listener, session, log, on_start=hook)
+            if not result["ok"]:
+                raise ScriptFailed(f"{script.path.name}: the site ended the test: "
+                                   f"{result['reason']}")
+        except BaseException:
+            stop_node(proc, grace=2.0)  # the site's reason stands, not the script's exit
+            raise
+        script.finish(proc, started)
     finally:
         listener.close()
-    if not result["ok"]:
-        raise ScriptFailed(f"{script.path.name}: the site ended the test: {result['reason']}")
     return {**result, "opensees": str(out_dir)}
 
 

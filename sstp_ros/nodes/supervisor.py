@@ -30,11 +30,20 @@ import numpy as np
 
 from sstp_ros import bag
 from sstp_ros import contract as c
-from sstp_ros.campaign import Campaign, IncompleteRecord, load_campaign
+from sstp_ros.campaign import Campaign, IncompleteRecord, load_campaign, ns_script
 from sstp_ros.hs_test import HSTestError, LabClient, PSServoFigures, recorded_streams
-from sstp_ros.nodes.ns_node import NS_NODE_NAME
+from sstp_ros.nodes.ns_node import NS_NODE_NAME, ms_percentiles
 from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
+from sstp_ros.opensees_ns import (
+    OpenSeesScript,
+    ScriptFailed,
+    offline_runners,
+    run_dir,
+    run_script_test,
+    site_figures,
+)
 from sstp_ros.physics.responses import RESPONSE_NAMES, responses_from_history
+from sstp_ros.site.dds import DdsPsBackend
 
 NODE_NAME = "supervisor"
 RESTART_REQUEST = "restart_ps"  # file in the campaign directory the launcher watches
@@ -201,7 +210,7 @@ SERVO_KEYS = ("ps_paced", "servo_ticks", "servo_predicted_ticks", "servo_slowdow
 class DDSTestRunner:
     """The campaign's HS runner: one test over DDS through long-lived NS, PS and recorder."""
 
-    def __init__(self, client: SupervisorClient, experiment: Path, out_dir: Path,
+    def __init__(self, client: SupervisorClient, *, experiment: Path, out_dir: Path,
                  time_scale: float, watchdog_timeout: float, n_steps: int, dt_ns: int,
                  ps_paced: bool = False):
         self.client, self.experiment, self.out_dir = client, experiment, out_dir
@@ -226,12 +235,7 @@ class DDSTestRunner:
         if self.view is not None:
             self.view.prepare()
         name = f"test_{test_id:03d}"
-        client.set_parameters(NS_NODE_NAME, {
-            "config": str(self.experiment), "vp": vp, "tp": tp, "test_id": name,
-            "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,
-            "result_file": str(result_file), "recorder_window": c.RECORDER_WINDOW_STEPS,
-            "ps_paced": self.ps_paced,
-        })
+        self.configure_ns(name, vp, tp, result_file)
         specimen = client.prepare_ps_for_test(seed)
         client.split(bag_dir)
         if self.view is not None:
@@ -240,8 +244,7 @@ class DDSTestRunner:
         self.servo.values.clear()  # counters restart with each activation
         try:
             since_ns = time.time_ns()
-            client.start_ns()
-            result = self._wait(result_file)
+            result = self.run_ns(test_id, name, vp, tp, result_file)
         finally:
             client.deactivate_ps()
             if self.ps_paced:  # the deactivation's report has the test's servo totals
@@ -271,7 +274,22 @@ class DDSTestRunner:
                 raise IncompleteRecord(f"{exc}{where}", exc.result) from None
             raise HSTestError(f"{exc}{where}") from None
         return {**responses, "bag": str(bag_rel), "bag_complete": True, "specimen": specimen,
-                "ns": {**{k: result[k] for k in RESPONSE_NAMES}, **timing}}
+                "ns": {**{k: result[k] for k in RESPONSE_NAMES}, **timing},
+                **({"site": result["site"]} if "site" in result else {})}
+
+    def configure_ns(self, name: str, vp: float, tp: float, result_file: Path) -> None:
+        """The built-in NS node's parameters for the test."""
+        self.client.set_parameters(NS_NODE_NAME, {
+            "config": str(self.experiment), "vp": vp, "tp": tp, "test_id": name,
+            "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,
+            "result_file": str(result_file), "recorder_window": c.RECORDER_WINDOW_STEPS,
+            "ps_paced": self.ps_paced,
+        })
+
+    def run_ns(self, test_id: int, name: str, vp: float, tp: float, result_file: Path) -> dict:
+        """Start the NS node's test and wait for its result (``ok``, ``steps``, responses)."""
+        self.client.start_ns()
+        return self._wait(result_file)
 
     @staticmethod
     def _keep_failed_bag(bag_dir: Path) -> Path | None:
@@ -290,6 +308,43 @@ class DDSTestRunner:
                 raise HSTestError(f"no result from the NS after {self.limit:.0f} s")
             self.client.executor.spin_once(timeout_sec=0.05)
         return json.loads(path.read_text())
+
+
+class CampaignPsBackend(DdsPsBackend):
+    """The DDS site's backend for a whole campaign: one command publisher (the recorder
+    matches it once, before the first test), its test state restarted per test."""
+
+    def begin(self, test_id: str) -> None:
+        self.test_id, self.step, self.trip, self.recorder_note = test_id, 0, "", ""
+        self._recorded_ns, self._answer, self.latency_ns = 0, None, []
+
+
+class OpenSeesTestRunner(DDSTestRunner):
+    """The HS of an OpenSees-NS campaign: the lab's script (``ns.opensees``) against a site
+    whose backend is the PS over DDS; recorded, checked and retried as a built-in NS test."""
+
+    def __init__(self, client: SupervisorClient, backend: CampaignPsBackend,
+                 script: OpenSeesScript, ecfg, **kwargs) -> None:
+        super().__init__(client, **kwargs)
+        self.backend, self.script, self.ecfg = backend, script, ecfg
+
+    def configure_ns(self, name: str, vp: float, tp: float, result_file: Path) -> None:
+        self.backend.begin(name)
+
+    def run_ns(self, test_id: int, name: str, vp: float, tp: float, result_file: Path) -> dict:
+        backend = self.backend
+
+        def announce(peer: str) -> None:
+            backend.announce(self.ecfg, self.time_scale, peer)
+
+        try:
+            result = run_script_test(self.script, self.ecfg, vp, tp, backend,
+                                     run_dir(self.out_dir, test_id, "hs"), on_start=announce)
+        except ScriptFailed as exc:
+            return {"ok": False, "reason": str(exc), "step": backend.step}
+        p50, p99, _ = ms_percentiles(np.asarray(backend.latency_ns))
+        return {**result, "step": backend.step, "steps": backend.step,
+                "latency_p50_ms": p50, "latency_p99_ms": p99, "site": site_figures(result)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -314,17 +369,30 @@ def main(argv: list[str] | None = None) -> int:
 
     ccfg, ecfg = load_campaign(args.campaign)
     client = SupervisorClient()
+    backend: CampaignPsBackend | None = None
     print(c.ready_line(NODE_NAME), flush=True)
     try:
         # configured once: the PS's measurement publisher then lives as long as the campaign,
         # and the recorder is subscribed to both HS streams before the first test
         client.prepare_ps()
         client.deactivate_ps()
-        client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
         n_steps = round(ecfg.simulation.duration / ecfg.simulation.dt)
-        runner = DDSTestRunner(client, Path(args.experiment).resolve(), args.out,
-                               args.time_scale, args.watchdog_timeout, n_steps,
-                               c.dt_to_ns(ecfg.simulation.dt), ps_paced=args.ps_paced)
+        common = dict(experiment=Path(args.experiment).resolve(), out_dir=args.out,
+                      time_scale=args.time_scale, watchdog_timeout=args.watchdog_timeout,
+                      n_steps=n_steps, dt_ns=c.dt_to_ns(ecfg.simulation.dt),
+                      ps_paced=args.ps_paced)
+        cs_runner = None
+        if ccfg.ns is None:
+            runner = DDSTestRunner(client, **common)
+        else:  # the command publisher is the site's: it must exist before the recorder waits
+            script = OpenSeesScript(ns_script(ccfg, args.campaign), ccfg.ns.timeout)
+            backend = CampaignPsBackend(
+                client.context, ecfg, "", args.watchdog_timeout,
+                c.RECORDER_WINDOW_STEPS if args.time_scale == 0 else 0)
+            backend.wait_for_ps()
+            runner = OpenSeesTestRunner(client, backend, script, ecfg, **common)
+            _, cs_runner = offline_runners(script, ecfg, ccfg.hs.ideal, args.out)
+        client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
 
         def retry(test_id: int, attempt: int, reason: str) -> None:
             print(f"supervisor: test {test_id} attempt {attempt} failed: {reason}; retrying",
@@ -334,7 +402,8 @@ def main(argv: list[str] | None = None) -> int:
             client.recover_ps(args.out)
 
         campaign = Campaign(ccfg, ecfg, args.out, runner, resume=args.resume,
-                            retry_on=(HSTestError, IncompleteRecord), on_failure=retry)
+                            retry_on=(HSTestError, IncompleteRecord), on_failure=retry,
+                            cs_runner=cs_runner)
         runner.view = CampaignView(client.node, campaign)
 
         def progress(line: str) -> None:
@@ -358,6 +427,8 @@ def main(argv: list[str] | None = None) -> int:
         client.publish_status({"state": "failed"}, level=c.ERROR, message=str(exc))
         print(f"supervisor: campaign stopped: {exc}", file=sys.stderr, flush=True)
     finally:
+        if backend is not None:
+            backend.close()
         client.close()
     (args.out / "summary.json").write_text(json.dumps(summary, indent=1))
     return 0 if summary["ok"] else 1
