@@ -6,6 +6,9 @@ script with its one element line replaced by OpenSees's own ``zeroLength`` + ``B
 """
 
 import json
+import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -16,9 +19,10 @@ import yaml
 from sstp_ros.campaign import cs_responses, load_campaign, offline_hs_runner, run_offline
 from sstp_ros.config import load_experiment
 from sstp_ros.errors import InputError
-from sstp_ros.opensees_ns import OpenSeesScript
+from sstp_ros.opensees_ns import OpenSeesScript, run_script_test
 from sstp_ros.physics.responses import responses_from_history
 from sstp_ros.physics.simulate import ground_acceleration, simulate
+from sstp_ros.site.specimen import SpecimenBackend
 
 pytest.importorskip("openseespy", reason="the opensees extra: pip install '.[opensees]'")
 
@@ -60,21 +64,30 @@ def relative(a: dict, b: dict) -> dict[str, float]:
     return {k: abs(a[k] - b[k]) / abs(b[k]) for k in b}
 
 
-def test_script_with_opensees_bouc_wen_is_the_builtin_cs(tmp_path):
-    """The script's structure is the experiment's: with OpenSees's Bouc-Wen as the PS it gives
-    the built-in CS (``sstp simulate --model cs``) within 0.5 % at a point of the box."""
+def test_cs_backend_equals_opensees_bouc_wen(tmp_path):
+    """The unchanged script against a site on the numerical specimen (the CS backend) equals
+    the script with OpenSees's own zeroLength BoucWen within 0.5 %, and that equals the built-in
+    CS (``sstp simulate --model cs``): the script's structure is the experiment's."""
     ecfg = load_experiment(EXPERIMENT)
-    vp, tp = 0.44, 2.20
-    ours = {k: float(v[0]) for k, v in simulate(ecfg, vp, tp, "cs").responses.items()}
+    # the pulse (2.41 Tp = 4.8 s) and some free vibration
+    ecfg = ecfg.model_copy(update={"simulation": ecfg.simulation.model_copy(
+        update={"duration": 6.0})})
+    vp, tp = 0.58, 2.0  # large excursions: the Bouc-Wen spring near its ultimate force
+    site = run_script_test(OpenSeesScript(SCRIPT, timeout=120), ecfg, vp, tp,
+                           SpecimenBackend.from_experiment(ecfg, "cs"), tmp_path / "site")
+    assert site["imposed_trials"] == site["commits"] == 6000 and site["iterations"] == 0
     theirs = opensees_bouc_wen(tmp_path, ecfg, vp, tp)
+    ours = {k: float(v[0]) for k, v in simulate(ecfg, vp, tp, "cs").responses.items()}
+    assert max(relative(site, theirs).values()) < 0.005, (site, theirs)
     assert max(relative(theirs, ours).values()) < 0.005, (theirs, ours)
+    assert theirs["peak_r"] > 0.9 * 4.0e5 / 30.0  # well into the nonlinear range
 
 
 @pytest.fixture
 def opensees_campaign(tmp_path):
-    """config/opensees/campaign.yaml on a 2.5 s record, two tests, a 5 x 5 Monte Carlo map."""
+    """config/opensees/campaign.yaml on a 1.5 s record, two tests, a 5 x 5 Monte Carlo map."""
     exp = yaml.safe_load(EXPERIMENT.read_text())
-    exp["simulation"]["duration"] = 2.5
+    exp["simulation"]["duration"] = 1.5
     (tmp_path / "exp.yaml").write_text(yaml.safe_dump(exp))
     camp = yaml.safe_load((ROOT / "config" / "opensees" / "campaign.yaml").read_text())
     camp["experiment"] = "exp.yaml"
@@ -121,3 +134,35 @@ def test_campaign_names_a_missing_script_in_one_line(opensees_campaign, tmp_path
     path.write_text(yaml.safe_dump(bad))
     with pytest.raises(InputError, match=r"bad\.yaml: ns\.opensees: .*nowhere\.py does not exist"):
         load_campaign(path)
+
+
+@pytest.mark.ros(limit=400)
+def test_two_test_campaign_over_dds_with_the_opensees_ns(opensees_campaign, tmp_path,
+                                                         ros_env_vars):
+    """`sstp campaign` with ns.opensees: no NS node; per test the supervisor runs the script
+    against a site on the PS over DDS (separate processes), records the bag and takes the HS
+    responses from it; they equal the built-in NS's offline HS (same noise seed) within
+    0.5 %; every process it started is gone."""
+    out = tmp_path / "dds"
+    camp = yaml.safe_load(opensees_campaign.read_text())
+    camp["report"]["figures"] = False  # drawn by the offline test; the same code
+    opensees_campaign.write_text(yaml.safe_dump(camp))
+    cmd = [sys.executable, "-m", "sstp_ros.cli", "campaign", "--config", str(opensees_campaign),
+           "--out", str(out), "--mc-cache", str(tmp_path / "cache"), "--json"]
+    proc = subprocess.run(cmd, env=ros_env_vars, cwd=ROOT, capture_output=True, text=True,
+                          timeout=380)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["ok"] and summary["n_tests"] == 2 and not summary["incomplete_bags"]
+    assert "ns" not in json.loads((out / "pids.json").read_text())
+    ccfg, ecfg = load_campaign(opensees_campaign)
+    builtin_hs = offline_hs_runner(ecfg, ccfg.hs.ideal)
+    for t in json.loads((out / "campaign.json").read_text())["tests"]:
+        assert t["bag_complete"] and (out / t["bag"] / "metadata.yaml").exists()
+        assert t["site"]["imposed_trials"] == t["ns"]["steps"] == 1500
+        hs = builtin_hs(t["id"], t["vp"], t["tp"], t["seed"])
+        assert max(relative(t["hs"], hs).values()) < 0.005, (t["hs"], hs)
+        assert max(relative(t["cs"], cs_responses(ecfg, t["vp"], t["tp"])).values()) < 0.005
+    for pid in json.loads((out / "pids.json").read_text()).values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
