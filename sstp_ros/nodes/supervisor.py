@@ -15,6 +15,10 @@ Between attempts the supervisor brings the PS back: it cannot start processes, s
 does not answer it asks the launcher (``sstp campaign``, which restarts a PS process that
 exited, with bounded restarts) by writing ``<out>/restart_ps``, then waits for the new PS and
 configures it.
+
+With ``ns.opensees`` in the campaign (docs/opensees_campaign.md) there is no NS node: per test
+the supervisor runs the lab's OpenSees script against a site whose backend is the PS over DDS
+(:class:`OpenSeesTestRunner`), and its CS against a site on the numerical specimen.
 """
 
 from __future__ import annotations
