@@ -90,7 +90,7 @@ class ReportConfig(StrictModel):
 
 
 class NSConfig(StrictModel):
-    """An OpenSees model as the NS (docs/opensees.md): run per test, HS and CS alike."""
+    """An OpenSees model as the NS (docs/opensees_campaign.md): run per test, HS and CS."""
 
     opensees: str  # openseespy script, relative to the campaign file
     timeout: Annotated[float, Field(gt=0)] = 600.0  # s per test run of the script

@@ -72,8 +72,9 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     if ps == "emulator":
         ps_params = {"config": str(experiment), "ideal": ccfg.hs.ideal, "seed": 0,
                      "time_scale": float(time_scale)}
-        specs.insert(len(specs) - 1, NodeSpec("ps", [*node, "ps", *ros_args(ps_params)],
-                                 {**env, **launcher_env("ps", time_scale)}))
+        specs.insert(len(specs) - 1,  # before the recorder
+                     NodeSpec("ps", [*node, "ps", *ros_args(ps_params)],
+                              {**env, **launcher_env("ps", time_scale)}))
     supervisor = [*node, "supervisor", "--campaign", str(Path(config).resolve()),
                   "--experiment", str(experiment.resolve()), "--out", str(out.resolve()),
                   "--time-scale", repr(float(time_scale)),

@@ -19,7 +19,7 @@ import yaml
 from sstp_ros.campaign import cs_responses, load_campaign, offline_hs_runner, run_offline
 from sstp_ros.config import load_experiment
 from sstp_ros.errors import InputError
-from sstp_ros.opensees_ns import OpenSeesScript, run_script_test
+from sstp_ros.opensees_ns import OpenSeesScript, ScriptFailed, run_script_test
 from sstp_ros.physics.responses import responses_from_history
 from sstp_ros.physics.simulate import ground_acceleration, simulate
 from sstp_ros.site.specimen import SpecimenBackend
@@ -166,3 +166,15 @@ def test_two_test_campaign_over_dds_with_the_opensees_ns(opensees_campaign, tmp_
     for pid in json.loads((out / "pids.json").read_text()).values():
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+def test_a_script_that_fails_before_connecting_fails_the_test_with_its_last_line(tmp_path):
+    """No OpenSees needed: the runner sees the process end, stops waiting for a client, and
+    says why in one line (the script's own last line and its log)."""
+    script = tmp_path / "broken.py"
+    script.write_text("import sys\nsys.exit('SSTP_GROUND_MOTION: no such record')\n")
+    ecfg = load_experiment(EXPERIMENT)
+    with pytest.raises(ScriptFailed, match=r"broken\.py exited with 1 before connecting: "
+                                           r"SSTP_GROUND_MOTION: no such record \(log "):
+        run_script_test(OpenSeesScript(script, timeout=30), ecfg, 0.3, 1.0,
+                        SpecimenBackend.from_experiment(ecfg, "cs"), tmp_path / "run")
