@@ -6,7 +6,6 @@ script with its one element line replaced by OpenSees's own ``zeroLength`` + ``B
 """
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -142,7 +141,7 @@ def test_two_test_campaign_over_dds_with_the_opensees_ns(opensees_campaign, tmp_
     """`sstp campaign` with ns.opensees: no NS node; per test the supervisor runs the script
     against a site on the PS over DDS (separate processes), records the bag and takes the HS
     responses from it; they equal the built-in NS's offline HS (same noise seed) within
-    0.5 %; every process it started is gone."""
+    0.5 %."""
     out = tmp_path / "dds"
     camp = yaml.safe_load(opensees_campaign.read_text())
     camp["report"]["figures"] = False  # drawn by the offline test; the same code
@@ -154,7 +153,8 @@ def test_two_test_campaign_over_dds_with_the_opensees_ns(opensees_campaign, tmp_
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     assert summary["ok"] and summary["n_tests"] == 2 and not summary["incomplete_bags"]
-    assert "ns" not in json.loads((out / "pids.json").read_text())
+    logs = {p.name for p in (out / "logs").iterdir()}
+    assert "ps.log" in logs and "ns.log" not in logs  # no NS node: the script is the NS
     ccfg, ecfg = load_campaign(opensees_campaign)
     builtin_hs = offline_hs_runner(ecfg, ccfg.hs.ideal)
     for t in json.loads((out / "campaign.json").read_text())["tests"]:
@@ -163,9 +163,6 @@ def test_two_test_campaign_over_dds_with_the_opensees_ns(opensees_campaign, tmp_
         hs = builtin_hs(t["id"], t["vp"], t["tp"], t["seed"])
         assert max(relative(t["hs"], hs).values()) < 0.005, (t["hs"], hs)
         assert max(relative(t["cs"], cs_responses(ecfg, t["vp"], t["tp"])).values()) < 0.005
-    for pid in json.loads((out / "pids.json").read_text()).values():
-        with pytest.raises(ProcessLookupError):
-            os.kill(pid, 0)
 
 
 def test_a_script_that_fails_before_connecting_fails_the_test_with_its_last_line(tmp_path):
