@@ -20,8 +20,6 @@ from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sstp_ros.contract import ready_line
-
 
 class NodeStartError(RuntimeError):
     """A node process exited or did not report ready in time; the message holds its log."""
@@ -70,6 +68,8 @@ def start_node(spec: NodeSpec, log_dir: Path) -> NodeProcess:
     pipe, and the log survives for diagnosis. Raises NodeStartError (after stopping the
     process) if it exits or stays silent past ``spec.ready_timeout``.
     """
+    from sstp_ros.contract import ready_line  # not at import: this module is ROS-free otherwise
+
     log_path = Path(log_dir) / f"{spec.name}.log"
     log_file = open(log_path, "wb")  # noqa: SIM115 - owned by NodeProcess, closed in stop
     env = dict(os.environ if spec.env is None else spec.env)

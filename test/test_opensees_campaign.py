@@ -175,3 +175,15 @@ def test_a_script_that_fails_before_connecting_fails_the_test_with_its_last_line
                                            r"SSTP_GROUND_MOTION: no such record \(log "):
         run_script_test(OpenSeesScript(script, timeout=30), ecfg, 0.3, 1.0,
                         SpecimenBackend.from_experiment(ecfg, "cs"), tmp_path / "run")
+
+
+def test_the_campaign_path_imports_neither_openseespy_nor_ros():
+    """openseespy is the script's (through sstp_ros.opensees_lib); the offline campaign, the
+    runner and the numerical specimen stay ROS-free; the supervisor imports no openseespy."""
+    code = ("import sys, sstp_ros.campaign, sstp_ros.opensees_ns, sstp_ros.site.specimen; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'openseespy'))); "
+            "import sstp_ros.nodes.supervisor; "
+            "print(sorted(m for m in sys.modules if m.startswith('openseespy')))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, check=True).stdout
+    assert out.splitlines() == ["[]", "[]"]
