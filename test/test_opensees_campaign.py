@@ -38,14 +38,6 @@ ops.recorder("Element", "-file", str(out / "ps_force.txt"), "-precision", 16, "-
              "-ele", 3, "force")"""
 
 
-def run_script(script: OpenSeesScript, ecfg, vp: float, tp: float, port: int,
-               out: Path) -> None:
-    ag = ground_acceleration(ecfg, vp, tp)[0]
-    started = time.monotonic()
-    proc = script.start(ag, ecfg.simulation.dt, ecfg.simulation.duration, port, out)
-    script.finish(proc, started)
-
-
 def opensees_bouc_wen(tmp_path: Path, ecfg, vp: float, tp: float) -> dict[str, float]:
     """The shipped script, its PS element line swapped for OpenSees's own Bouc-Wen spring."""
     source = SCRIPT.read_text()
@@ -53,7 +45,10 @@ def opensees_bouc_wen(tmp_path: Path, ecfg, vp: float, tp: float) -> dict[str, f
     reference = tmp_path / "two_dof_bouc_wen.py"
     reference.write_text(source.replace(GENERIC_CLIENT, OPENSEES_BOUC_WEN))
     out = tmp_path / f"bouc_wen_{vp}_{tp}"
-    run_script(OpenSeesScript(reference, timeout=120), ecfg, vp, tp, port=0, out=out)
+    script, started = OpenSeesScript(reference, timeout=120), time.monotonic()
+    proc = script.start(ground_acceleration(ecfg, vp, tp)[0], ecfg.simulation.dt,
+                        ecfg.simulation.duration, 0, out)  # port 0: it connects to nothing
+    script.finish(proc, started)
     du = np.loadtxt(out / "ps_deformation.txt")[:, 1:2]
     r = np.loadtxt(out / "ps_force.txt")[:, 2:3]  # the force on node 2: +r
     return responses_from_history(du, r)
