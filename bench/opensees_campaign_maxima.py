@@ -27,9 +27,10 @@ def main(opensees_dir: str, builtin_dir: str) -> int:
     n = min(len(ours), len(base))
     finished = f"{len(ours)} / {len(base)} finished"
     ours, base = ours[:n], base[:n]
-    same = all(relative(x["vp"], y["vp"]) < 1e-12 and relative(x["tp"], y["tp"]) < 1e-12
-               for x, y in zip(ours, base, strict=True))
-    print(f"first {n} tests of each ({finished}); same points: {same}")
+    moved = max(max(relative(x["vp"], y["vp"]), relative(x["tp"], y["tp"]))
+                for x, y in zip(ours, base, strict=True))
+    print(f"first {n} tests of each ({finished}); the points differ by {moved:.1e} at most "
+          "(relative)")
     for kind in ("hs", "cs"):
         worst = max(relative(x[kind][k], y[kind][k])
                     for x, y in zip(ours, base, strict=True) for k in RESPONSE_NAMES)
