@@ -45,6 +45,8 @@ class IncompleteRecord(RuntimeError):
 Response = Literal["peak_du", "peak_r", "energy"]
 # (test id, vp, tp, noise seed) -> the three HS responses, plus extra keys kept with the test
 HSRunner = Callable[[int, float, float, int], dict]
+# (test id, vp, tp) -> the three CS responses (default: the built-in NS, `cs_responses`)
+CSRunner = Callable[[int, float, float], dict]
 
 
 class ProtocolConfig(StrictModel):
@@ -87,8 +89,16 @@ class ReportConfig(StrictModel):
     figures: bool = True
 
 
+class NSConfig(StrictModel):
+    """An OpenSees model as the NS (docs/opensees_campaign.md): run per test, HS and CS."""
+
+    opensees: str  # openseespy script, relative to the campaign file
+    timeout: Annotated[float, Field(gt=0)] = 600.0  # s per test run of the script
+
+
 class CampaignConfig(StrictModel):
     experiment: str = "structure_2dof.yaml"  # relative to the campaign file
+    ns: NSConfig | None = None  # None: the built-in NS (the experiment's structure)
     protocol: ProtocolConfig = ProtocolConfig()
     hs: HSConfig = HSConfig()
     report: ReportConfig = ReportConfig()
@@ -102,6 +112,15 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, ExperimentConfig]:
         raise ConfigError(format_validation_error(path, exc)) from None
     exp = Path(ccfg.experiment)
     ecfg = load_experiment(exp if exp.is_absolute() else path.parent / exp)
+    if ccfg.ns is not None:
+        from sstp_ros.opensees_ns import check_script
+
+        check_script(ns_script(ccfg, path), f"{path}: ns.opensees")
+        if ecfg.compensation.method != "none":
+            raise ConfigError(f"{path}: ns.opensees with compensation.method = "
+                              f"{ecfg.compensation.method!r} in {ccfg.experiment}: delay "
+                              "compensation belongs to the built-in NS; the OpenSees model "
+                              "commands the site directly (set it to none)")
     p = ccfg.protocol
     n_init = initial_design_size(p.stopping, p.n_init, d=2)  # the pulse's (Vp, Tp)
     if p.max_tests < n_init:
@@ -109,6 +128,12 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, ExperimentConfig]:
         raise ConfigError(f"{path}: protocol.max_tests = {p.max_tests} is smaller than the "
                           f"initial design, protocol.n_init = {n_init}{default}")
     return ccfg, ecfg
+
+
+def ns_script(ccfg: CampaignConfig, config_path: str | Path) -> Path:
+    """The OpenSees NS script of a campaign (``ns.opensees``, relative to the campaign file)."""
+    script = Path(ccfg.ns.opensees)
+    return (script if script.is_absolute() else Path(config_path).parent / script).resolve()
 
 
 def noise_seed(campaign_seed: int, test_id: int) -> int:
@@ -157,12 +182,14 @@ class Campaign:
         resume: bool = False,
         retry_on: tuple[type[BaseException], ...] = (),
         on_failure: Callable[[int, int, str], None] | None = None,
+        cs_runner: CSRunner | None = None,
     ):
         self.ccfg, self.ecfg = ccfg, ecfg
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self.path = self.out_dir / "campaign.json"
         self.hs_runner = hs_runner
+        self.cs_runner = cs_runner or (lambda _id, vp, tp: cs_responses(ecfg, vp, tp))
         #: exceptions of the runner that mean "this HS test failed, run it again"
         self.retry_on = retry_on
         #: called (test id, attempt, reason) after a failed attempt, before the retry (e.g.
@@ -207,7 +234,8 @@ class Campaign:
             result, attempts = self._run_with_retries(test_id, vp, tp, seed, start)
             hs = {k: float(result[k]) for k in RESPONSE_NAMES}
             extra = {k: v for k, v in result.items() if k not in RESPONSE_NAMES}
-            cs = cs_responses(self.ecfg, vp, tp)
+            cs_result = self.cs_runner(test_id, vp, tp)
+            cs = {k: float(cs_result[k]) for k in RESPONSE_NAMES}
             delta = discrepancies(hs, cs, self.ccfg.protocol.discrepancy)
             self.sstp.tell(x, delta)
             self.tests.append({
@@ -318,6 +346,12 @@ def run_offline(config: str | Path, out_dir: str | Path, *, resume: bool = False
     ccfg, ecfg = load_campaign(config)
     if seed is not None:
         ccfg = ccfg.model_copy(update={"protocol": ccfg.protocol.model_copy(update={"seed": seed})})
-    campaign = Campaign(ccfg, ecfg, Path(out_dir), offline_hs_runner(ecfg, ccfg.hs.ideal), resume)
+    hs_runner, cs_runner = offline_hs_runner(ecfg, ccfg.hs.ideal), None
+    if ccfg.ns is not None:  # the lab's OpenSees model, against in-process sites
+        from sstp_ros.opensees_ns import OpenSeesScript, offline_runners
+
+        script = OpenSeesScript(ns_script(ccfg, config), ccfg.ns.timeout)
+        hs_runner, cs_runner = offline_runners(script, ecfg, ccfg.hs.ideal, Path(out_dir))
+    campaign = Campaign(ccfg, ecfg, Path(out_dir), hs_runner, resume, cs_runner=cs_runner)
     campaign.run(progress)
     return write_campaign_report(campaign, cached_mc_map(ecfg, ccfg.report.mc_grid, mc_cache))
