@@ -29,7 +29,7 @@ from sstp_ros.config import (
 from sstp_ros.physics.responses import RESPONSE_NAMES
 from sstp_ros.physics.simulate import simulate
 from sstp_ros.protocol import SSTP
-from sstp_ros.protocol.sstp import initial_design_size
+from sstp_ros.protocol.sstp import format_unmet, initial_design_size
 
 
 class IncompleteRecord(RuntimeError):
@@ -68,6 +68,7 @@ class ProtocolConfig(StrictModel):
     polish_every: Annotated[int, Field(ge=0)] | None = None  # EI spent: every k-th still EI
     theta_max: Annotated[float, Field(gt=0)] | None = None  # Kriging length-scale cap
     resolution: Annotated[float, Field(ge=0)] | None = None  # evidence: climb scale, 0 = off
+    climb_noise: Annotated[float, Field(ge=0)] = 1.0  # climb done below this x noise sd / mu*
     objectives: Annotated[list[Response], Field(min_length=1)] = list(RESPONSE_NAMES)
     discrepancy: Literal["absolute", "relative"] = "absolute"
     n_candidates: Annotated[int, Field(ge=16)] = 4096
@@ -177,8 +178,8 @@ class Campaign:
             robust_tol=p.robust_tol, gap_tol=p.gap_tol, kappa=p.kappa, loo_z=p.loo_z,
             fill_tol=p.fill_tol, design=p.design,
             boundary=p.boundary, explore_every=p.explore_every, polish_every=p.polish_every,
-            theta_max=p.theta_max,
-            resolution=p.resolution, objectives=[RESPONSE_NAMES.index(o) for o in p.objectives],
+            theta_max=p.theta_max, resolution=p.resolution, climb_noise=p.climb_noise,
+            objectives=[RESPONSE_NAMES.index(o) for o in p.objectives],
             n_candidates=p.n_candidates, sampler=p.sampler,
         )
         self.tests: list[dict] = []
@@ -199,8 +200,11 @@ class Campaign:
         self.sstp.history = [dict(h) for h in data["history"]]
 
     def run(self, progress: Callable[[str], None] | None = None) -> dict:
+        """Run tests until the rule (or the budget) stops; `progress` gets one line per test,
+        written after the decision that follows it, so the last line says why it stopped."""
         start = time.perf_counter() - self.wall_s
-        while (x := self.sstp.ask()) is not None:
+        x = self.sstp.ask()
+        while x is not None:
             test_id = len(self.tests)
             vp, tp = float(x[0]), float(x[1])
             seed = noise_seed(self.ccfg.protocol.seed, test_id)
@@ -216,6 +220,8 @@ class Campaign:
                 **({"attempts": attempts} if attempts > 1 else {}),
             })
             self.wall_s = time.perf_counter() - start
+            self.save()  # the result first, then the decision it leads to
+            x = self.sstp.ask()
             self.save()
             if progress:
                 progress(self.progress_line())
@@ -259,11 +265,15 @@ class Campaign:
         last = self.sstp.history[-1] if self.sstp.history else {}
         ei = f"{max(last['max_norm_ei']):.3g}" if last else "- (initial design)"
         best = {k: v["value"] for k, v in self.maxima().items()}
+        reason = self.sstp.stop_reason
+        unmet = format_unmet(last.get("unmet", [])) if last else ""
+        state = (f"stop_reason: {reason}" + (f"; not held: {unmet}" if reason == "budget" else "")
+                 if reason else f"missing: {unmet}" if last else "")
         return (
             f"test {t['id']:3d}  Vp={t['vp']:.3f} Tp={t['tp']:.3f}  "
             f"HS du={t['hs']['peak_du']:.4f} r={t['hs']['peak_r']:.0f} E={t['hs']['energy']:.0f}  "
             f"max delta du={best['peak_du']:.4f} r={best['peak_r']:.0f} E={best['energy']:.0f}  "
-            f"EI/mu*={ei}"
+            f"EI/mu*={ei}  {state}"
         )
 
     def maxima(self) -> dict[str, dict]:
@@ -275,6 +285,11 @@ class Campaign:
                          "test_id": best["id"]}
         return out
 
+    def unmet_conditions(self) -> list[dict]:
+        """Once stopped by the budget: the stopping conditions that did not hold, with their
+        values and limits (empty while running and after a stop on the criterion)."""
+        return self.sstp.result().unmet() if self.sstp.stop_reason == "budget" else []
+
     def incomplete_records(self) -> list[int]:
         """Ids of the tests kept with an incomplete bag (after their retries)."""
         return [t["id"] for t in self.tests if t.get("bag_complete") is False]
@@ -285,6 +300,7 @@ class Campaign:
             "incomplete_bags": self.incomplete_records(),
             "maxima": self.maxima(),
             "stop_reason": self.sstp.stop_reason,
+            "unmet_conditions": self.unmet_conditions(),
             "wall_s": self.wall_s,
             "campaign": str(self.path),
         }
@@ -303,6 +319,7 @@ class Campaign:
             "failed": self.failed,
             "history": self.sstp.history,
             "stop_reason": self.sstp.stop_reason,
+            "unmet_conditions": self.unmet_conditions(),
             "maxima": self.maxima() if self.tests else {},
             "wall_s": self.wall_s,
         })

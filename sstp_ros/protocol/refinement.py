@@ -29,6 +29,19 @@ class LocalStep:
     log_ei: float  # log(EI relative to y[centre] / |mu*|) at x
 
 
+class FineScale:
+    """The global Kriging's mean, with the variance of a fine-scale residual Kriging added:
+    what the global model may be missing between the tests, as large as its own leave-one-out
+    residuals say."""
+
+    def __init__(self, coarse, fine) -> None:
+        self.coarse, self.fine = coarse, fine
+
+    def predict(self, X: np.ndarray, return_std: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        mu, sd = self.coarse.predict(X, return_std=True)
+        return mu, np.hypot(sd, self.fine.predict(X, return_std=True)[1])
+
+
 def data_local_maxima(U: np.ndarray, y: np.ndarray, k: int) -> np.ndarray:
     """Indices of the tests at least as high as each of their k nearest tests (unit box)."""
     if len(y) <= 1:

@@ -24,7 +24,7 @@ from .design import (
     sample_unit,
 )
 from .kriging import Kriging
-from .refinement import local_steps
+from .refinement import FineScale, local_steps
 
 STOPPING_RULES = ("evidence", "robust", "paper")
 DESIGNS = ("maximin", "sobol")
@@ -54,6 +54,11 @@ class ProtocolResult:
     objectives: list[int]
     stop_reason: str | None = None
     bounds: np.ndarray | None = field(default=None, repr=False)
+
+    def unmet(self) -> list[dict]:
+        """The stopping conditions that did not hold at the last decision (empty once the rule
+        stopped the campaign; after a budget stop, what was still missing)."""
+        return list(self.history[-1].get("unmet", [])) if self.history else []
 
     def maxima(self) -> dict[int, tuple[float, np.ndarray]]:
         """Best observed value of every response column and the x where it was observed."""
@@ -96,8 +101,9 @@ class SSTP:
     gap_tol, kappa : regret-gap threshold (relative to |mu*|) and the confidence multiplier of
         UCB/LCB = mu +- kappa sigma.
     loo_z : bound on |LOO residual| / LOO std at every tested point.
-    fill_tol : bound on the fill distance (unit box) of the tests over S (default 0.1 sqrt(2 d):
-        0.2 for (Vp, Tp)).
+    fill_tol : bound on the fill distance (unit box) of the tests over S (default 0.15 d: 0.3
+        for (Vp, Tp), 0.45 in 3-D, which a maximin design meets with 14 and 19 tests; the
+        previous 0.1 sqrt(2 d) took ~49 tests in 2-D, more than the budget).
     design : the initial design, "maximin" (evidence) or "sobol" (paper, robust); see
         `initial_design`.
     boundary : add the 2^d corners and points on the 2 d faces to the candidate set S.
@@ -111,6 +117,9 @@ class SSTP:
         with length scales <= resolution asks, around every test higher than its 2 d nearest
         tests, how much the function could rise within 2 resolution of it (EI relative to that
         test, over |mu*|); None or 0: off (paper, robust).
+    climb_noise : the climb is done once that local EI/|mu*| is below
+        max(tol, climb_noise * noise sd / |mu*|), the noise sd from the nugget the climb's
+        Kriging estimates (0: tol alone, as before issue 22).
     objectives : indices j of the responses that drive the search (default: all); the paper's
         Verification #1 runs each discrepancy alone.
     n_candidates, sampler : size and kind ("sobol", "lhs", "random") of the candidate set S.
@@ -142,6 +151,7 @@ class SSTP:
         polish_every: int | None = None,
         theta_max: float | None = None,
         resolution: float | None = None,
+        climb_noise: float = 1.0,
         n_candidates: int = 4096,
         sampler: str = "sobol",
         n_refine: int = 3,
@@ -169,7 +179,7 @@ class SSTP:
         if not 0 < self.robust_tol <= tol:
             raise ValueError("need 0 < robust_tol <= tol")
         self.gap_tol, self.kappa, self.loo_z = float(gap_tol), float(kappa), float(loo_z)
-        self.fill_tol = float(0.1 * np.sqrt(2 * d)) if fill_tol is None else float(fill_tol)
+        self.fill_tol = 0.15 * d if fill_tol is None else float(fill_tol)
         self.boundary = rule["boundary"] if boundary is None else bool(boundary)
         self.design = rule["design"] if design is None else design
         if self.design not in DESIGNS:
@@ -180,6 +190,9 @@ class SSTP:
         self.theta_max = float(rule["theta_max"] if theta_max is None else theta_max)
         resolution = rule["resolution"] if resolution is None else resolution
         self.resolution = float(resolution) if resolution else None
+        self.climb_noise = float(climb_noise)
+        if self.climb_noise < 0:
+            raise ValueError(f"climb_noise must be >= 0, got {climb_noise}")
         self.n_candidates, self.sampler, self.n_refine = int(n_candidates), sampler, int(n_refine)
         self.min_distance = float(min_distance)
         self.kriging = {"theta_bounds": (1e-2, self.theta_max), **(kriging or {})}
@@ -238,17 +251,33 @@ class SSTP:
                 U.append(F)
         return np.vstack([S, from_unit(np.vstack(U), self.bounds)])
 
-    def _local_steps(self, j: int, n: int, mu_star: float) -> list:
-        """Climb steps around the local maxima of response j, from a Kriging with length
-        scales <= resolution; it estimates its nugget, or lab noise would make every noisy
-        bump a maximum to climb."""
+    def _local_steps(self, j: int, n: int, model: Kriging, mu_star: float
+                     ) -> tuple[list, float]:
+        """Climb steps around the local maxima of response j and the climb's threshold.
+
+        The rise next to a local maximum is judged by the global Kriging's mean with the
+        uncertainty of a fine-scale residual process added: a Kriging with length scales
+        <= resolution fitted to the global model's leave-one-out residuals (`FineScale`). A
+        shoulder of a narrow peak that the global model explains badly gets a large residual
+        and is climbed; on a smooth function the residuals are small and so is the climb.
+
+        The threshold is noise-aware: a rise smaller than the measurement noise cannot be
+        confirmed by another test, so the local EI/|mu*| only has to fall below
+        max(tol, climb_noise * noise sd / |mu*|), the noise sd that of the nugget the fine
+        model estimates (as BoFire sets its regret threshold from the noise variance).
+        Without it, lab noise keeps the local EI of a noisy maximum above 1 % for ever.
+        """
+        residual = self.Y[:, j] - model.loo_predictions()[0]
         fine = Kriging(bounds=self.bounds, random_state=np.random.SeedSequence(
             [self.seed, n, 1001 + j]), **{**self.kriging, "nugget": "estimate",
                                           "theta0": self.resolution,
                                           "theta_bounds": (1e-2, self.resolution)})
-        return local_steps(fine.fit(self.X, self.Y[:, j]), self.bounds, self.X, self.Y[:, j],
-                           mu_star, radius=2 * self.resolution, min_distance=self.min_distance,
-                           seed=np.random.SeedSequence([self.seed, n, 2001 + j]))
+        fine.fit(self.X, residual)
+        noise_sd = float(np.sqrt(fine.nugget_ * fine.sigma2_))
+        threshold = max(self.tol, self.climb_noise * noise_sd / max(abs(mu_star), 1e-12))
+        return local_steps(FineScale(model, fine), self.bounds, self.X, self.Y[:, j], mu_star,
+                           radius=2 * self.resolution, min_distance=self.min_distance,
+                           seed=np.random.SeedSequence([self.seed, n, 2001 + j])), threshold
 
     def tell(self, x: np.ndarray, y: np.ndarray) -> None:
         """Add one test result; y holds every response (all j are updated with every test)."""
@@ -275,7 +304,7 @@ class SSTP:
             range(self.Y.shape[1]))
         candidates = self.candidates(n)
         fill, owner = nearest_tested(candidates, self.X, self.bounds)
-        self.models, acquisitions, gaps, loo, ucb, local = {}, [], [], [], [], []
+        self.models, acquisitions, gaps, loo, ucb, local, climb_tol = {}, [], [], [], [], [], []
         for j in objectives:
             model = Kriging(bounds=self.bounds,
                             random_state=np.random.SeedSequence([self.seed, n, 1 + j]),
@@ -290,7 +319,9 @@ class SSTP:
                                    a.mu_star, self.kappa))
             loo.append(loo_z(model, self.Y[:, j]))
             if self.resolution:
-                local.append(self._local_steps(j, n, a.mu_star))
+                steps, threshold = self._local_steps(j, n, model, a.mu_star)
+                local.append(steps)
+                climb_tol.append(threshold)
         log_ei = np.array([a.log_ei for a in acquisitions])
         k = int(np.argmax(log_ei))
         previous = next((h for h in self.history if h["n_tests"] == n - 1), None)
@@ -298,9 +329,12 @@ class SSTP:
         robust_met = bool(log_ei[k] < np.log(self.robust_tol))
         streak = (previous["streak"] + 1 if previous else 1) if robust_met else 0
         loo_max = [float(np.max(z)) for z in loo]
-        climb = max((steps[0] for steps in local if steps), key=lambda s: s.log_ei, default=None)
+        # the local maximum whose local EI exceeds its own (noise-aware) threshold most
+        excess, climb = max(((steps[0].log_ei - np.log(t), steps[0])
+                             for steps, t in zip(local, climb_tol, strict=True) if steps),
+                            key=lambda e: e[0], default=(-np.inf, None))
         evidence = {"ei": met,
-                    "climbed": bool(climb is None or climb.log_ei < np.log(self.tol)),
+                    "climbed": bool(excess < 0.0),
                     "gap": bool(max(gaps) < self.gap_tol),
                     "loo": bool(max(loo_max) < self.loo_z),
                     "fill": bool(np.max(fill) <= self.fill_tol),
@@ -349,6 +383,7 @@ class SSTP:
             "log_norm_ei": log_ei.tolist(),
             "regret_gap": gaps,
             "local_maxima_log_ei": [[s.log_ei for s in steps] for steps in local],
+            "climb_tol": climb_tol,
             "loo_max_z": loo_max,
             "fill_distance": float(np.max(fill)),
             "chosen_j": objectives[k] if step in ("ei", "polish") else None,
@@ -363,11 +398,12 @@ class SSTP:
             "rule": self.stopping,
             "limits": {"tol": self.tol, "robust_tol": self.robust_tol, "gap_tol": self.gap_tol,
                        "kappa": self.kappa, "loo_z": self.loo_z, "fill_tol": self.fill_tol,
-                       "resolution": self.resolution,
+                       "resolution": self.resolution, "climb_noise": self.climb_noise,
                        "min_tests": self.min_tests,
                        "patience": self.patience},
             "stop": self.stop_reason,
         })
+        self.history[-1]["unmet"] = unmet_conditions(self.history[-1])
         return x
 
     def result(self) -> ProtocolResult:
@@ -383,6 +419,57 @@ def climb_ei(entry: dict) -> list[float]:
     the rule does not climb); the evidence rule climbs until every one is below tol."""
     local = entry.get("local_maxima_log_ei") or [[] for _ in entry["objectives"]]
     return [float(np.exp(max(c))) if c else 0.0 for c in local]
+
+
+def unmet_conditions(entry: dict) -> list[dict]:
+    """The stopping conditions of one history entry that did not hold, each with its value and
+    limit (`holds` says how the two must compare): what a campaign stopped by its budget still
+    lacked, rather than a bare "budget"."""
+    lim = entry["limits"]
+    rule = entry.get("rule", "evidence")
+    ei = max(entry["max_norm_ei"])
+    out = []
+
+    def need(condition: str, value: float, holds: str, limit: float) -> None:
+        out.append({"condition": condition, "value": float(value), "holds": holds,
+                    "limit": float(limit)})
+
+    if rule == "paper":
+        if not entry["criterion_met"]:
+            need("ei", ei, "<", lim["tol"])
+        return out
+    if rule == "robust":
+        if entry["streak"] < lim["patience"]:
+            need("robust_streak", entry["streak"], ">=", lim["patience"])
+            if not entry["robust_met"]:
+                need("ei", ei, "<", lim["robust_tol"])
+        if entry["n_tests"] < lim["min_tests"]:
+            need("min_tests", entry["n_tests"], ">=", lim["min_tests"])
+        return out
+    held = entry["evidence"]
+    climb = climb_ei(entry)
+    tols = entry.get("climb_tol") or [lim["tol"]] * len(climb)
+    worst = max(range(len(climb)), key=lambda j: climb[j] / tols[j], default=None)
+    values = {"ei": (ei, "<", lim["tol"]),
+              "climbed": ((climb[worst], "<", tols[worst]) if worst is not None
+                          else (0.0, "<", lim["tol"])),
+              "gap": (max(entry["regret_gap"]), "<", lim["gap_tol"]),
+              "loo": (max(entry["loo_max_z"]), "<", lim["loo_z"]),
+              "fill": (entry["fill_distance"], "<=", lim["fill_tol"]),
+              "min_tests": (entry["n_tests"], ">=", lim["min_tests"])}
+    for condition, ok in held.items():
+        if not ok:
+            value, holds, limit = values[condition]
+            need(condition, value, holds, limit)
+    if not out and entry["evidence_streak"] < lim["patience"]:
+        need("patience", entry["evidence_streak"], ">=", lim["patience"])
+    return out
+
+
+def format_unmet(unmet: list[dict]) -> str:
+    """One line: `fill 0.29 (needs <= 0.2), gap 0.081 (needs < 0.05)`."""
+    return ", ".join(f"{u['condition']} {u['value']:.3g} (needs {u['holds']} {u['limit']:.3g})"
+                     for u in unmet) or "none"
 
 
 def regret_gap(model: Kriging, domain: np.ndarray, X: np.ndarray, mu_star: float, kappa: float,

@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from sstp_ros.physics.responses import RESPONSE_NAMES  # noqa: E402
-from sstp_ros.protocol.sstp import climb_ei  # noqa: E402
+from sstp_ros.protocol.sstp import climb_ei, format_unmet  # noqa: E402
 from sstp_ros.report.figures import LABELS, SCALE, _save, hysteresis_figure  # noqa: E402
 from sstp_ros.report.mc_map import MCMap  # noqa: E402
 
@@ -117,8 +117,11 @@ def write_campaign_report(campaign, mc: MCMap) -> dict:
     summary["mc_maxima"] = compare
     lines = [
         "# SSTP campaign", "",
-        f"{summary['n_tests']} HS tests, stop: {summary['stop_reason']}, "
+        f"{summary['n_tests']} HS tests, stop_reason: {summary['stop_reason']}, "
         f"wall {summary['wall_s']:.1f} s. Data: [campaign.json](campaign.json).", "",
+        *([f"The budget ended before the evidence held; not held: "
+           f"{format_unmet(summary['unmet_conditions'])}.", ""]
+          if summary.get("unmet_conditions") else []),
         "| discrepancy | found max | at (Vp, Tp) | MC max | at (Vp, Tp) | found / MC |",
         "|---|---|---|---|---|---|",
     ]
