@@ -23,15 +23,15 @@ def _evidence_holds(h):
     limits = h["limits"]
     return (max(h["max_norm_ei"]) < limits["tol"] and max(h["regret_gap"]) < limits["gap_tol"]
             and max(h["loo_max_z"]) < limits["loo_z"] and h["fill_distance"] <= limits["fill_tol"]
-            and max(max(c, default=-np.inf) for c in h["local_maxima_log_ei"])
-            < np.log(limits["tol"])
+            and all(max(c, default=-np.inf) < np.log(t)
+                    for c, t in zip(h["local_maxima_log_ei"], h["climb_tol"], strict=True))
+            and all(t >= limits["tol"] for t in h["climb_tol"])
             and h["n_tests"] >= limits["min_tests"])
 
 
 @pytest.fixture(scope="module")
 def seeded_run():
-    """The default (evidence) protocol on the needle, seed 0, with room to stop on evidence
-    (meeting the default fill distance of 0.2 in 2-D takes it 49 tests)."""
+    """The default (evidence) protocol on the needle, seed 0, with room to stop on evidence."""
     return run_protocol(needle_on_a_face, BOX, seed=0, max_tests=60)
 
 
