@@ -82,9 +82,10 @@ class SSTP:
     n_init : size of the initial design (the paper uses 4; "evidence": 4 d).
     seed : seeds the initial design, each iteration's candidate set and the Kriging multistarts.
     stopping : "evidence" (default) stops when, for every objective, EI/mu* < tol, every local
-        maximum of the data is climbed (local EI below tol, see `resolution`), the
-        confidence-bound regret gap (max UCB over S minus max LCB over the tested points, over
-        |mu*|, Makarova et al. 2022) is below `gap_tol`, every leave-one-out standardised
+        maximum of the data is climbed (local EI below its noise-aware threshold, see
+        `resolution` and `climb_noise`), the confidence-bound regret gap (max UCB over S
+        minus max LCB over the tested points, over |mu*|, Makarova et al. 2022) is below
+        `gap_tol`, every leave-one-out standardised
         residual is within `loo_z` (Jones et al. 1998) and every candidate lies within
         `fill_tol` of a test, on `patience` consecutive iterations after `min_tests` tests;
         once EI is spent it tests where that evidence is missing (climb first, then explore).
@@ -113,10 +114,11 @@ class SSTP:
         maximiser, as the published protocol keeps doing, instead of the missing evidence
         (0: never); the narrow basin of Goldstein-Price needs those polishing steps.
     theta_max : upper bound of the Kriging length scales (unit-box widths).
-    resolution : the narrowest feature (unit box) the evidence rule looks for: a second Kriging
-        with length scales <= resolution asks, around every test higher than its 2 d nearest
-        tests, how much the function could rise within 2 resolution of it (EI relative to that
-        test, over |mu*|); None or 0: off (paper, robust).
+    resolution : the narrowest feature (unit box) the evidence rule looks for: a residual
+        Kriging with length scales <= resolution, fitted to the global model's LOO residuals,
+        asks around every test higher than its 2 d nearest tests how much the function could
+        rise within 2 resolution of it (EI relative to that test, over |mu*|); None or 0: off
+        (paper, robust).
     climb_noise : the climb is done once that local EI/|mu*| is below
         max(tol, climb_noise * noise sd / |mu*|), the noise sd from the nugget the climb's
         Kriging estimates (0: tol alone, as before issue 22).
