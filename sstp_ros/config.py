@@ -179,16 +179,31 @@ class ServoConfig(StrictModel):
 
 
 class BoundsConfig(StrictModel):
+    """The box a campaign searches: the pulse's (Vp, Tp) (the paper's Table 1) and, for a
+    3-D campaign, its gamma_p (docs/protocol.md, "3-D campaigns", for the literature).
+    Without ``gamma_p`` the campaign is the paper's 2-D one, gamma_p fixed by the pulse."""
+
     vp: Interval = [0.177, 0.607]
     tp: Interval = [0.957, 3.098]
+    gamma_p: Annotated[list[Annotated[float, Field(gt=1)]],
+                       Field(min_length=2, max_length=2)] | None = None
 
     @model_validator(mode="after")
     def _ordered(self) -> BoundsConfig:
-        for key in ("vp", "tp"):
+        for key in self.parameters:
             lo, hi = getattr(self, key)
             if hi <= lo:
                 raise ValueError(f"{key}: upper bound {hi} must exceed lower bound {lo}")
         return self
+
+    @property
+    def parameters(self) -> tuple[str, ...]:
+        """The campaign's parameters, in the order of its points."""
+        return ("vp", "tp") if self.gamma_p is None else ("vp", "tp", "gamma_p")
+
+    def box(self) -> list[list[float]]:
+        """(d, 2) bounds in the order of :attr:`parameters`."""
+        return [list(getattr(self, key)) for key in self.parameters]
 
 
 class ExperimentConfig(StrictModel):
@@ -221,13 +236,16 @@ class ExperimentConfig(StrictModel):
             raise ValueError(f"specimen: actuator names must be unique, got {names}")
         if self.structure.damping.model == "rayleigh" and max(self.structure.damping.modes) > n:
             raise ValueError(f"structure.damping.modes: only {n} modes exist")
+        if self.bounds.gamma_p is not None and isinstance(self.ground_motion, AT2Config):
+            raise ValueError("bounds.gamma_p: a recorded (at2) ground motion has no gamma_p")
         return self
 
 
 def check_test_point(cfg: ExperimentConfig, vp: float | None, tp: float | None, *,
                      within_bounds: bool = True) -> None:
     """Refuse a pulse's (vp, tp) that is missing, not finite or not > 0 (ValueError naming
-    it), and, ``within_bounds``, one outside the config's bounds (what the lab may test).
+    it), and, ``within_bounds``, one outside the config's bounds (what the lab may test),
+    the pulse's gamma_p too where the bounds give it a range (a 3-D campaign's test).
 
     The comparisons are written so that NaN fails them. An AT2 record has no vp or tp.
     """
@@ -236,9 +254,24 @@ def check_test_point(cfg: ExperimentConfig, vp: float | None, tp: float | None, 
     for key, value in (("vp", vp), ("tp", tp)):
         if value is None or not math.isfinite(value) or not value > 0:
             raise ValueError(f"{key} = {value} must be a finite number > 0")
+    if not within_bounds:
+        return
+    for key, value in (("vp", vp), ("tp", tp), ("gamma_p", cfg.ground_motion.gamma_p)):
+        if key not in cfg.bounds.parameters:
+            continue
         lo, hi = getattr(cfg.bounds, key)
-        if within_bounds and not lo <= value <= hi:
+        if not lo <= value <= hi:
             raise ValueError(f"{key} = {value} outside bounds.{key} [{lo}, {hi}]")
+
+
+def experiment_at(cfg: ExperimentConfig, point: dict[str, float]) -> ExperimentConfig:
+    """The experiment of one campaign test at ``point`` ({vp, tp[, gamma_p]}): the config
+    with the pulse's gamma_p set where the campaign varies it (the NS then needs only the
+    config and (vp, tp), and every bag's /hs/experiment names the test's gamma_p)."""
+    if "gamma_p" not in point:
+        return cfg
+    gm = cfg.ground_motion.model_copy(update={"gamma_p": float(point["gamma_p"])})
+    return cfg.model_copy(update={"ground_motion": gm})
 
 
 class _Loader(yaml.SafeLoader):

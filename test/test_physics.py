@@ -203,7 +203,7 @@ def test_force_limit_trips_and_holds(cfg):
 def _pulse_acceleration_numpy(p, t):
     """The closed form written out with numpy (independent of the compiled kernel)."""
     tau = t[None, :] - p.t0[:, None]
-    tp, vp, d, g = p.tp[:, None], p.vp[:, None], p.d[:, None], p.gamma_p
+    tp, vp, d, g = p.tp[:, None], p.vp[:, None], p.d[:, None], p.gamma_p[:, None]
     arg1, arg2 = 2 * np.pi * tau / tp + p.nu, 2 * np.pi * tau / (g * tp)
     pp = 0.5 * vp * np.cos(arg1) - d / (g * tp)
     dp = -0.5 * vp * (2 * np.pi / tp) * np.sin(arg1)
@@ -212,10 +212,11 @@ def _pulse_acceleration_numpy(p, t):
 
 
 def test_pulse_kernel_matches_closed_form():
-    p = Pulse.of([0.2, 0.44, 0.6], [1.0, 2.2, 3.0])
     t = np.arange(0, 9, 0.001)
-    np.testing.assert_allclose(p.acceleration(t), _pulse_acceleration_numpy(p, t),
-                               rtol=1e-12, atol=1e-12)
+    for gamma_p in (2.41, [1.5, 2.41, 3.0]):  # shared, and one per pulse (3-D campaigns)
+        p = Pulse.of([0.2, 0.44, 0.6], [1.0, 2.2, 3.0], gamma_p)
+        np.testing.assert_allclose(p.acceleration(t), _pulse_acceleration_numpy(p, t),
+                                   rtol=1e-12, atol=1e-12)
 
 
 def test_lazy_ground_motion_equals_full_grid(cfg):

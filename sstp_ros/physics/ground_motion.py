@@ -1,7 +1,7 @@
 """Ground motions: the Dabaghi & Der Kiureghian (2017) velocity pulse and PEER NGA AT2 records.
 
-The pulse is vectorised over samples (Vp, Tp arrays) so Monte Carlo maps and the protocol share
-one definition; its acceleration is the analytic derivative of the velocity, and the D term
+The pulse is vectorised over samples (Vp, Tp and gamma_p arrays) so Monte Carlo maps and the
+protocol share one definition; its acceleration is the analytic derivative of the velocity, and the D term
 makes the pulse's residual displacement zero.
 
 :class:`StepMotion` is what the integrators consume: a_g on the step grid t_k = k dt, evaluated
@@ -25,16 +25,17 @@ G = 9.80665  # m/s^2 per g (AT2 files are in g)
 class Pulse:
     vp: np.ndarray  # (n,) peak velocity [m/s]
     tp: np.ndarray  # (n,) period [s]
-    gamma_p: float = 2.41
+    gamma_p: np.ndarray  # (n,) oscillatory character (> 1; the paper fixes 2.41)
     nu: float = 2.56
     t0: np.ndarray | None = None  # (n,) centre time; default: pulse starts at t = 0
 
     @classmethod
-    def of(cls, vp, tp, gamma_p: float = 2.41, nu: float = 2.56, t0=None) -> Pulse:
-        vp, tp = np.atleast_1d(np.asarray(vp, float)), np.atleast_1d(np.asarray(tp, float))
-        vp, tp = np.broadcast_arrays(vp, tp)
-        t0 = gamma_p * tp / 2 if t0 is None else np.broadcast_to(np.asarray(t0, float), tp.shape)
-        return cls(vp.copy(), tp.copy(), gamma_p, nu, np.asarray(t0, float))
+    def of(cls, vp, tp, gamma_p=2.41, nu: float = 2.56, t0=None) -> Pulse:
+        """Pulses of the broadcast (vp, tp, gamma_p); a scalar gamma_p is shared by all."""
+        vp, tp, g = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, float))
+                                          for a in (vp, tp, gamma_p)))
+        t0 = g * tp / 2 if t0 is None else np.broadcast_to(np.asarray(t0, float), tp.shape)
+        return cls(vp.copy(), tp.copy(), g.copy(), nu, np.asarray(t0, float))
 
     @property
     def d(self) -> np.ndarray:
@@ -46,13 +47,13 @@ class Pulse:
     def _phase(self, t: np.ndarray):
         tau = np.asarray(t, float)[None, :] - self.t0[:, None]
         tp = self.tp[:, None]
-        inside = np.abs(tau) <= self.gamma_p * tp / 2
+        inside = np.abs(tau) <= self.gamma_p[:, None] * tp / 2
         return tau, tp, inside
 
     def velocity(self, t: np.ndarray) -> np.ndarray:
         """(n, len(t)) ground velocity [m/s]."""
         tau, tp, inside = self._phase(t)
-        g = self.gamma_p
+        g = self.gamma_p[:, None]
         p = 0.5 * self.vp[:, None] * np.cos(2 * np.pi * tau / tp + self.nu) - self.d[:, None] / (
             g * tp
         )
@@ -84,9 +85,9 @@ def _pulse_acceleration(vp, tp, t0, d, g, nu, t, out):
     """out[k, i] = a_g of pulse i at t[k]: dp q + p dq, zero outside |t - t0| <= g Tp / 2."""
     two_pi = 2.0 * np.pi
     for i in range(vp.size):
-        half = g * tp[i] / 2
-        w1, w2 = two_pi / tp[i], two_pi / (g * tp[i])
-        p0 = d[i] / (g * tp[i])
+        half = g[i] * tp[i] / 2
+        w1, w2 = two_pi / tp[i], two_pi / (g[i] * tp[i])
+        p0 = d[i] / (g[i] * tp[i])
         for k in range(t.size):
             tau = t[k] - t0[i]
             if abs(tau) > half:

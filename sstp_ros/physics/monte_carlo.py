@@ -1,48 +1,36 @@
-"""Monte Carlo batches of offline HS/CS tests, split over worker processes.
+"""Monte Carlo batches of offline HS/CS tests, split into tasks for worker processes.
 
-Every (Vp, Tp) row is an independent test and `simulate` gives a row the same bits whatever
-batch it is in, so cutting a batch into contiguous chunks, one per CPU, changes no result.
-Processes, not threads: the time loop is Python and numpy per step, and numba's ``prange``
-put a barrier in every step (one descheduled thread on this shared 2-core machine made a
-batch 30x slower); processes meet once, at the end.
-
-Workers are forked (they inherit the compiled kernels: no start-up cost). Forking a process
-that runs other threads (an rclpy node's executor, DDS) can deadlock the child, so such a
-caller gets the serial path.
+Every (Vp, Tp[, gamma_p]) row is an independent test and `simulate` gives a row the same bits
+whatever batch it is in, so cutting a batch into contiguous tasks changes no result: serial,
+local Dask workers and a Dask cluster give the same bits (on workers with the same numpy
+and CPU). A task is :func:`run_rows`, a plain picklable call: the built-in NS runs a task's
+rows as one vectorised batch; for an NS that cannot batch (an FE model) one row is one task
+(``tasks`` = the number of rows).
 """
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-import threading
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
 from sstp_ros.config import ExperimentConfig
+from sstp_ros.parallel import default_workers, map_tasks
 from sstp_ros.physics.responses import RESPONSE_NAMES
 from sstp_ros.physics.simulate import simulate
 
 Responses = dict[str, np.ndarray]  # (n,) per response name
 
 
-def default_workers() -> int:
-    """One worker per CPU this process may run on; 1 where forking is unsafe (threads)."""
-    if threading.active_count() > 1:
-        return 1
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
-
-
-def _run_chunk(cfg: ExperimentConfig, vp: np.ndarray, tp: np.ndarray,
-               models: Sequence[str], chunk: int) -> dict[str, Responses]:
+def run_rows(cfg: ExperimentConfig, vp: np.ndarray, tp: np.ndarray, gamma_p: np.ndarray | None,
+             models: Sequence[str], chunk: int) -> dict[str, Responses]:
     """All models for these rows, `chunk` rows per vectorised batch (bounds the memory)."""
     out = {m: {k: np.empty(vp.size) for k in RESPONSE_NAMES} for m in models}
     for start in range(0, vp.size, chunk):
         sl = slice(start, start + chunk)
+        g = None if gamma_p is None else gamma_p[sl]
         for model in models:
-            res = simulate(cfg, vp[sl], tp[sl], model=model, ideal=True).responses
+            res = simulate(cfg, vp[sl], tp[sl], model=model, ideal=True, gamma_p=g).responses
             for k in RESPONSE_NAMES:
                 out[model][k][sl] = res[k]
     return out
@@ -50,19 +38,27 @@ def _run_chunk(cfg: ExperimentConfig, vp: np.ndarray, tp: np.ndarray,
 
 def monte_carlo(
     cfg: ExperimentConfig, vp, tp, models: Sequence[str] = ("hs", "cs"),
-    workers: int | None = None, chunk: int = 10_000,
+    workers: int | None = None, chunk: int = 10_000, gamma_p=None,
+    scheduler: str | None = None, tasks: int | None = None,
 ) -> dict[str, Responses]:
-    """Responses {model: {name: (n,)}} of ideal offline tests at the (vp, tp) pairs."""
-    vp, tp = np.broadcast_arrays(np.atleast_1d(np.asarray(vp, float)),
-                                 np.atleast_1d(np.asarray(tp, float)))
+    """Responses {model: {name: (n,)}} of ideal offline tests at the (vp, tp[, gamma_p]) rows.
+
+    ``gamma_p`` None: the config's pulse; ``workers``/``scheduler``: see
+    :func:`sstp_ros.parallel.run_tasks`; ``tasks``: how many contiguous pieces the rows are
+    cut into (default: one per worker).
+    """
+    arrays = [np.atleast_1d(np.asarray(a, float)) for a in (vp, tp)]
+    if gamma_p is not None:
+        arrays.append(np.atleast_1d(np.asarray(gamma_p, float)))
+    arrays = np.broadcast_arrays(*arrays)
+    vp, tp, g = arrays[0], arrays[1], (arrays[2] if gamma_p is not None else None)
     workers = default_workers() if workers is None else workers
     if workers < 1:
         raise ValueError(f"workers = {workers} must be >= 1")
-    parts = [p for p in np.array_split(np.arange(vp.size), min(workers, vp.size)) if p.size]
-    if len(parts) <= 1:
-        return _run_chunk(cfg, vp, tp, models, chunk)
-    with ProcessPoolExecutor(len(parts), mp_context=multiprocessing.get_context("fork")) as pool:
-        futures = [pool.submit(_run_chunk, cfg, vp[p], tp[p], models, chunk) for p in parts]
-        results = [f.result() for f in futures]
+    n_tasks = min(tasks or workers, vp.size)
+    parts = [p for p in np.array_split(np.arange(vp.size), n_tasks) if p.size]
+    work = [(cfg, vp[p], tp[p], None if g is None else g[p], tuple(models), chunk)
+            for p in parts]
+    results = map_tasks(run_rows, work, workers=workers, scheduler=scheduler)
     return {m: {k: np.concatenate([r[m][k] for r in results]) for k in RESPONSE_NAMES}
             for m in models}

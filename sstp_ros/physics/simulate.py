@@ -1,7 +1,8 @@
 """Offline hybrid simulation: the NS step function closed with an in-process PS.
 
 `simulate` runs the HS model (degrading specimen, optionally through the emulated actuator with
-noise) or the CS model (classical Bouc-Wen), for one (Vp, Tp) or a whole batch of them.
+noise) or the CS model (classical Bouc-Wen), for one (Vp, Tp) or a whole batch of them; a 3-D
+campaign also varies the pulse's gamma_p per test (default: the config's).
 """
 
 from __future__ import annotations
@@ -27,8 +28,9 @@ def time_grid(cfg: ExperimentConfig) -> np.ndarray:
     return np.arange(n_steps + 1) * cfg.simulation.dt
 
 
-def ground_motion(cfg: ExperimentConfig, vp=None, tp=None) -> StepMotion:
-    """The test's ground acceleration on its step grid, evaluated lazily (what the NS uses)."""
+def ground_motion(cfg: ExperimentConfig, vp=None, tp=None, gamma_p=None) -> StepMotion:
+    """The test's ground acceleration on its step grid, evaluated lazily (what the NS uses);
+    ``gamma_p`` (scalar or per test) replaces the config's."""
     gm = cfg.ground_motion
     n_steps = time_grid(cfg).size - 1
     if isinstance(gm, AT2Config):
@@ -36,7 +38,7 @@ def ground_motion(cfg: ExperimentConfig, vp=None, tp=None) -> StepMotion:
     elif vp is None or tp is None:
         raise ValueError("a pulse ground motion needs vp and tp")
     else:
-        motion = Pulse.of(vp, tp, gm.gamma_p, gm.nu, gm.t0)
+        motion = Pulse.of(vp, tp, gm.gamma_p if gamma_p is None else gamma_p, gm.nu, gm.t0)
     return StepMotion(motion, cfg.simulation.dt, n_steps)
 
 
@@ -111,9 +113,11 @@ def simulate(
     record: bool = False,
     tracking: bool = False,
     compensation: bool = True,
+    gamma_p=None,
 ) -> SimulationResult:
     """One test per (vp, tp) pair (arrays allowed): 'hs' = degrading specimen, 'cs' = classical.
 
+    ``gamma_p`` (scalar or one per test) replaces the config's pulse gamma_p.
     ideal=False runs the HS through the configured actuator plant and transducer noise, and
     the configured delay compensation (``compensation=False`` switches it off);
     ``tracking`` adds the RTHS tracking criteria J1-J3 to the result.
@@ -121,7 +125,7 @@ def simulate(
     if model not in ("hs", "cs"):
         raise ValueError(f"model must be 'hs' or 'cs', got {model!r}")
     structure = Structure.from_config(cfg)
-    ag = ground_motion(cfg, vp, tp)
+    ag = ground_motion(cfg, vp, tp, gamma_p)
     ns = NumericalSubstructure(structure, cfg.simulation.integrator, cfg.simulation.dt, ag)
     lab = not ideal and model == "hs"
     ps = EmulatedPS.from_config(cfg, model, ideal=not lab, n=ag.n, seed=seed)

@@ -1,0 +1,97 @@
+"""Independent tasks (Monte Carlo batches, CS sweeps, benchmark runs) on Dask, or in-process.
+
+One way of doing parallel work: :func:`run_tasks` runs ``fn(*args)`` for every ``args``,
+serially in this process when one worker is asked for (no Dask needed), otherwise on Dask
+(``dask.distributed``): a local cluster of ``workers`` single-threaded processes by default
+(nothing to start; it lives as long as this process and is reused), or the Dask cluster at
+``scheduler`` (``tcp://host:8786``). A task is a plain picklable function call, so a CS run of
+any NS, the built-in 2-DoF batch or one OpenSees model, is one task. Processes, not threads:
+the time loop is Python and numpy per step (threads hold the GIL), and one BLAS thread per
+worker (Dask's default) keeps two workers from fighting over two cores.
+
+Dask is an optional extra (``.[dask]``): the core imports it only here, only when parallel
+work is asked for, and says how to install it when it is missing.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
+
+from sstp_ros.errors import InputError
+
+_CLIENTS: dict[tuple, Any] = {}  # (workers, scheduler) -> a connected dask.distributed.Client
+
+
+def cpu_count() -> int:
+    """The CPUs this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+
+
+def dask_available() -> bool:
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def default_workers() -> int:
+    """One worker per CPU where Dask is installed; 1 (serial, in-process) without it."""
+    return cpu_count() if dask_available() else 1
+
+
+def client(workers: int, scheduler: str | None = None):
+    """The Dask client of this process for ``scheduler``, or of its local cluster of
+    ``workers`` processes, started on first use and closed when the process exits."""
+    key = (None, scheduler) if scheduler else (workers, None)
+    if key in _CLIENTS:
+        return _CLIENTS[key]
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise InputError("parallel work needs dask.distributed: pip install 'sstp_ros[dask]' "
+                         "(or run with --workers 1)") from None
+    if scheduler:
+        try:
+            _CLIENTS[key] = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise InputError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+    else:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+        _CLIENTS[key] = Client(cluster)
+    return _CLIENTS[key]
+
+
+def run_tasks(fn: Callable, tasks: Iterable[tuple], *, workers: int | None = None,
+              scheduler: str | None = None) -> Iterator[tuple[int, Any]]:
+    """(index, fn(*tasks[index])) for every task, as each finishes (in order when serial).
+
+    A task's exception propagates. With ``scheduler`` the cluster's workers run the tasks
+    (``workers`` is then ignored); else ``workers`` (default :func:`default_workers`) local
+    processes, or this process when it is 1.
+    """
+    tasks = list(tasks)
+    workers = default_workers() if workers is None else workers
+    if workers < 1:
+        raise InputError(f"workers = {workers} must be >= 1")
+    if scheduler is None and (workers == 1 or len(tasks) <= 1):
+        for i, args in enumerate(tasks):
+            yield i, fn(*args)
+        return
+    from distributed import as_completed
+
+    dask = client(workers, scheduler)
+    futures = [dask.submit(fn, *args, pure=False) for args in tasks]
+    index = {f.key: i for i, f in enumerate(futures)}
+    for future in as_completed(futures):
+        yield index[future.key], future.result()
+
+
+def map_tasks(fn: Callable, tasks: Iterable[tuple], **how) -> list:
+    """[fn(*args) for args in tasks], the work spread as :func:`run_tasks` spreads it."""
+    out: dict[int, Any] = dict(run_tasks(fn, tasks, **how))
+    return [out[i] for i in range(len(out))]
