@@ -19,11 +19,14 @@ import numpy as np
 from pydantic import Field, ValidationError
 
 from sstp_ros.config import (
+    BoundsConfig,
     ConfigError,
     ExperimentConfig,
     StrictModel,
+    experiment_at,
     format_validation_error,
     load_experiment,
+    parse_experiment,
     read_yaml,
 )
 from sstp_ros.physics.responses import RESPONSE_NAMES
@@ -43,8 +46,9 @@ class IncompleteRecord(RuntimeError):
 
 
 Response = Literal["peak_du", "peak_r", "energy"]
-# (test id, vp, tp, noise seed) -> the three HS responses, plus extra keys kept with the test
-HSRunner = Callable[[int, float, float, int], dict]
+# (test id, point {vp, tp[, gamma_p]}, noise seed) -> the three HS responses, plus extra keys
+# kept with the test
+HSRunner = Callable[[int, dict[str, float], int], dict]
 
 
 class ProtocolConfig(StrictModel):
@@ -83,12 +87,17 @@ class HSConfig(StrictModel):
 
 
 class ReportConfig(StrictModel):
-    mc_grid: Annotated[int, Field(ge=5)] = 40
+    mc_grid: Annotated[int, Field(ge=5)] = 40  # Monte Carlo grid points per parameter
     figures: bool = True
+    #: the Monte Carlo reference on the Dask cluster at this address (``tcp://host:8786``);
+    #: None: local worker processes (``sstp_ros.parallel``)
+    scheduler: str | None = None
 
 
 class CampaignConfig(StrictModel):
     experiment: str = "structure_2dof.yaml"  # relative to the campaign file
+    #: the box searched, replacing the experiment's; with gamma_p a 3-D campaign
+    bounds: BoundsConfig | None = None
     protocol: ProtocolConfig = ProtocolConfig()
     hs: HSConfig = HSConfig()
     report: ReportConfig = ReportConfig()
@@ -102,8 +111,11 @@ def load_campaign(path: str | Path) -> tuple[CampaignConfig, ExperimentConfig]:
         raise ConfigError(format_validation_error(path, exc)) from None
     exp = Path(ccfg.experiment)
     ecfg = load_experiment(exp if exp.is_absolute() else path.parent / exp)
+    if ccfg.bounds is not None:  # validated with the experiment (an AT2 record has no gamma_p)
+        ecfg = parse_experiment({**ecfg.model_dump(mode="json"),
+                                 "bounds": ccfg.bounds.model_dump(mode="json")}, path)
     p = ccfg.protocol
-    n_init = initial_design_size(p.stopping, p.n_init, d=2)  # the pulse's (Vp, Tp)
+    n_init = initial_design_size(p.stopping, p.n_init, d=len(ecfg.bounds.parameters))
     if p.max_tests < n_init:
         default = "" if p.n_init is not None else f" (the {p.stopping} rule's default)"
         raise ConfigError(f"{path}: protocol.max_tests = {p.max_tests} is smaller than the "
@@ -117,15 +129,16 @@ def noise_seed(campaign_seed: int, test_id: int) -> int:
 
 
 def offline_hs_runner(ecfg: ExperimentConfig, ideal: bool) -> HSRunner:
-    def run(test_id: int, vp: float, tp: float, seed: int) -> dict[str, float]:
-        res = simulate(ecfg, vp, tp, "hs", ideal=ideal, seed=seed).responses
+    def run(test_id: int, point: dict[str, float], seed: int) -> dict[str, float]:
+        res = simulate(experiment_at(ecfg, point), point["vp"], point["tp"], "hs",
+                       ideal=ideal, seed=seed).responses
         return {k: float(v[0]) for k, v in res.items()}
 
     return run
 
 
-def cs_responses(ecfg: ExperimentConfig, vp: float, tp: float) -> dict[str, float]:
-    res = simulate(ecfg, vp, tp, "cs").responses
+def cs_responses(ecfg: ExperimentConfig, point: dict[str, float]) -> dict[str, float]:
+    res = simulate(experiment_at(ecfg, point), point["vp"], point["tp"], "cs").responses
     return {k: float(v[0]) for k, v in res.items()}
 
 
@@ -170,7 +183,9 @@ class Campaign:
         self.on_failure = on_failure
         self.failed: list[dict] = []
         p = ccfg.protocol
-        self.bounds = np.array([self.ecfg.bounds.vp, self.ecfg.bounds.tp])
+        #: the parameters of a test point: ("vp", "tp"), or with "gamma_p" (3-D campaign)
+        self.parameters = ecfg.bounds.parameters
+        self.bounds = np.array(ecfg.bounds.box())
         self.sstp = SSTP(
             self.bounds, n_init=p.n_init, seed=p.seed, stopping=p.stopping, tol=p.tol,
             max_tests=p.max_tests, min_tests=p.min_tests, patience=p.patience,
@@ -195,23 +210,23 @@ class Campaign:
         self.failed = data.get("failed", [])
         self.wall_s = data.get("wall_s", 0.0)
         for t in self.tests:
-            self.sstp.tell([t["vp"], t["tp"]], t["delta"])
+            self.sstp.tell([t[k] for k in self.parameters], t["delta"])
         self.sstp.history = [dict(h) for h in data["history"]]
 
     def run(self, progress: Callable[[str], None] | None = None) -> dict:
         start = time.perf_counter() - self.wall_s
         while (x := self.sstp.ask()) is not None:
             test_id = len(self.tests)
-            vp, tp = float(x[0]), float(x[1])
+            point = {k: float(v) for k, v in zip(self.parameters, x, strict=True)}
             seed = noise_seed(self.ccfg.protocol.seed, test_id)
-            result, attempts = self._run_with_retries(test_id, vp, tp, seed, start)
+            result, attempts = self._run_with_retries(test_id, point, seed, start)
             hs = {k: float(result[k]) for k in RESPONSE_NAMES}
             extra = {k: v for k, v in result.items() if k not in RESPONSE_NAMES}
-            cs = cs_responses(self.ecfg, vp, tp)
+            cs = cs_responses(self.ecfg, point)
             delta = discrepancies(hs, cs, self.ccfg.protocol.discrepancy)
             self.sstp.tell(x, delta)
             self.tests.append({
-                "id": test_id, "vp": vp, "tp": tp, "seed": seed, "hs": hs, "cs": cs,
+                "id": test_id, **point, "seed": seed, "hs": hs, "cs": cs,
                 "delta": delta.tolist(), **extra,
                 **({"attempts": attempts} if attempts > 1 else {}),
             })
@@ -223,7 +238,7 @@ class Campaign:
         self.save()
         return self.summary()
 
-    def _run_with_retries(self, test_id: int, vp: float, tp: float, seed: int,
+    def _run_with_retries(self, test_id: int, point: dict[str, float], seed: int,
                           start: float) -> tuple[dict, int]:
         """One HS test, re-run (same id, point and seed) after a failure in ``retry_on``.
 
@@ -237,12 +252,12 @@ class Campaign:
         first = attempt
         while True:
             try:
-                return self.hs_runner(test_id, vp, tp, seed), attempt
+                return self.hs_runner(test_id, point, seed), attempt
             except self.retry_on as exc:
                 reason = str(exc)
                 counts = ({k: v for k, v in exc.result.items() if k.startswith("bag_")}
                           if isinstance(exc, IncompleteRecord) else {})
-                self.failed.append({"id": test_id, "attempt": attempt, "vp": vp, "tp": tp,
+                self.failed.append({"id": test_id, "attempt": attempt, **point,
                                     "seed": seed, "reason": reason, **counts})
                 self.wall_s = time.perf_counter() - start
                 self.save()
@@ -259,8 +274,9 @@ class Campaign:
         last = self.sstp.history[-1] if self.sstp.history else {}
         ei = f"{max(last['max_norm_ei']):.3g}" if last else "- (initial design)"
         best = {k: v["value"] for k, v in self.maxima().items()}
+        gamma = f" gamma_p={t['gamma_p']:.3f}" if "gamma_p" in t else ""
         return (
-            f"test {t['id']:3d}  Vp={t['vp']:.3f} Tp={t['tp']:.3f}  "
+            f"test {t['id']:3d}  Vp={t['vp']:.3f} Tp={t['tp']:.3f}{gamma}  "
             f"HS du={t['hs']['peak_du']:.4f} r={t['hs']['peak_r']:.0f} E={t['hs']['energy']:.0f}  "
             f"max delta du={best['peak_du']:.4f} r={best['peak_r']:.0f} E={best['energy']:.0f}  "
             f"EI/mu*={ei}"
@@ -271,7 +287,7 @@ class Campaign:
         out = {}
         for j, name in enumerate(RESPONSE_NAMES):
             best = max(self.tests, key=lambda t: t["delta"][j])
-            out[name] = {"value": best["delta"][j], "vp": best["vp"], "tp": best["tp"],
+            out[name] = {"value": best["delta"][j], **{k: best[k] for k in self.parameters},
                          "test_id": best["id"]}
         return out
 
@@ -320,4 +336,5 @@ def run_offline(config: str | Path, out_dir: str | Path, *, resume: bool = False
         ccfg = ccfg.model_copy(update={"protocol": ccfg.protocol.model_copy(update={"seed": seed})})
     campaign = Campaign(ccfg, ecfg, Path(out_dir), offline_hs_runner(ecfg, ccfg.hs.ideal), resume)
     campaign.run(progress)
-    return write_campaign_report(campaign, cached_mc_map(ecfg, ccfg.report.mc_grid, mc_cache))
+    return write_campaign_report(campaign, cached_mc_map(ecfg, ccfg.report.mc_grid, mc_cache,
+                                                         scheduler=ccfg.report.scheduler))

@@ -27,10 +27,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from sstp_ros import bag
 from sstp_ros import contract as c
 from sstp_ros.campaign import Campaign, IncompleteRecord, load_campaign
+from sstp_ros.config import experiment_at, load_experiment
 from sstp_ros.hs_test import HSTestError, LabClient, PSServoFigures, recorded_streams
 from sstp_ros.nodes.ns_node import NS_NODE_NAME
 from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
@@ -213,7 +215,7 @@ class DDSTestRunner:
         self.view: CampaignView | None = None  # set once the campaign exists
         self._tmp = Path(tempfile.mkdtemp(prefix="sstp-supervisor-"))
 
-    def __call__(self, test_id: int, vp: float, tp: float, seed: int) -> dict:
+    def __call__(self, test_id: int, point: dict[str, float], seed: int) -> dict:
         client = self.client
         bag_rel = Path("bags") / f"test_{test_id:03d}"
         bag_dir = self.out_dir / bag_rel
@@ -227,7 +229,8 @@ class DDSTestRunner:
             self.view.prepare()
         name = f"test_{test_id:03d}"
         client.set_parameters(NS_NODE_NAME, {
-            "config": str(self.experiment), "vp": vp, "tp": tp, "test_id": name,
+            "config": str(self._test_experiment(name, point)),
+            "vp": point["vp"], "tp": point["tp"], "test_id": name,
             "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,
             "result_file": str(result_file), "recorder_window": c.RECORDER_WINDOW_STEPS,
             "ps_paced": self.ps_paced,
@@ -282,6 +285,17 @@ class DDSTestRunner:
             k += 1
         bag_dir.rename(kept)
         return kept
+
+    def _test_experiment(self, name: str, point: dict[str, float]) -> Path:
+        """The experiment file the NS runs this test with: the campaign's, or, in a 3-D
+        campaign, a copy with the test's gamma_p (``<out>/experiments/<test>.yaml``)."""
+        if "gamma_p" not in point:
+            return self.experiment
+        cfg = experiment_at(load_experiment(self.experiment), point)
+        path = self.out_dir / "experiments" / f"{name}.yaml"
+        path.parent.mkdir(exist_ok=True)
+        path.write_text(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
+        return path
 
     def _wait(self, path: Path) -> dict:
         deadline = time.monotonic() + self.limit
@@ -340,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
         def progress(line: str) -> None:
             print(line, flush=True)
             t = campaign.tests[-1]
-            client.publish_status({"test_id": t["id"], "vp": t["vp"], "tp": t["tp"],
+            client.publish_status({"test_id": t["id"], **{k: t[k] for k in campaign.parameters},
                                    "n_tests": len(campaign.tests),
                                    **{f"hs_{k}": t["hs"][k] for k in RESPONSE_NAMES},
                                    **{f"max_{k}": v["value"]
@@ -349,8 +363,8 @@ def main(argv: list[str] | None = None) -> int:
         campaign.run(progress)
         runner.view.prepare()  # the final state (live only: no bag is open)
         runner.view.publish()
-        summary = write_campaign_report(campaign, cached_mc_map(ecfg, ccfg.report.mc_grid,
-                                                                args.mc_cache))
+        summary = write_campaign_report(campaign, cached_mc_map(
+            ecfg, ccfg.report.mc_grid, args.mc_cache, scheduler=ccfg.report.scheduler))
         summary["ok"] = True
         client.publish_status({"state": "done", "n_tests": summary["n_tests"]}, message="done")
     except HSTestError as exc:

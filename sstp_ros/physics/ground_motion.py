@@ -1,8 +1,8 @@
 """Ground motions: the Dabaghi & Der Kiureghian (2017) velocity pulse and PEER NGA AT2 records.
 
 The pulse is vectorised over samples (Vp, Tp and gamma_p arrays) so Monte Carlo maps and the
-protocol share one definition; its acceleration is the analytic derivative of the velocity, and the D term
-makes the pulse's residual displacement zero.
+protocol share one definition; its acceleration is the analytic derivative of the velocity, and
+the D term makes the pulse's residual displacement zero.
 
 :class:`StepMotion` is what the integrators consume: a_g on the step grid t_k = k dt, evaluated
 lazily block by block (a 10^4-sample Monte Carlo never holds the (n, steps) grid), time-major

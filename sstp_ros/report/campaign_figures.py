@@ -1,4 +1,5 @@
-"""Figures of a finished campaign: 5 (convergence of mu*_j), 6-8 (MC map vs surrogate), 9."""
+"""Figures of a finished campaign: 5 (convergence of mu*_j), 6-8 (MC map vs surrogate; a 3-D
+campaign: slices through the surrogate's maximum), 9 (hysteresis at the maximum)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from sstp_ros.config import experiment_at  # noqa: E402
 from sstp_ros.physics.responses import RESPONSE_NAMES  # noqa: E402
+from sstp_ros.protocol.acquisition import log_normalised_ei  # noqa: E402
 from sstp_ros.protocol.sstp import climb_ei  # noqa: E402
 from sstp_ros.report.figures import LABELS, SCALE, _save, hysteresis_figure  # noqa: E402
 from sstp_ros.report.mc_map import MCMap  # noqa: E402
@@ -88,15 +91,77 @@ def surrogate_map_figure(name: str, model, mc: MCMap, X: np.ndarray, path: Path)
     return path
 
 
+AXIS_LABELS = {"vp": "Vp [m/s]", "tp": "Tp [s]", "gamma_p": r"$\gamma_p$"}
+PLANES = (("vp", "tp"), ("vp", "gamma_p"), ("tp", "gamma_p"))  # (x, y) of the 3-D slices
+
+
+def surrogate_slices_figure(name: str, model, mu_star: float, mc: MCMap, X: np.ndarray,
+                            path: Path, grid: int = 40) -> Path:
+    """A 3-D campaign's surrogate: three planes through the Kriging maximiser x* (rows), each
+    with the MC discrepancy on the grid plane nearest to x* (the MC maximum's plane shown
+    by its star when it lies on it), the final Kriging mean and log10 EI/mu*; the tests are
+    projected onto every plane."""
+    axes_of = {"vp": mc.vp, "tp": mc.tp, "gamma_p": mc.gamma_p}
+    names = ("vp", "tp", "gamma_p")
+    box = np.array([[a[0], a[-1]] for a in axes_of.values()])
+    cand = np.column_stack([g.ravel() for g in np.meshgrid(
+        *(np.linspace(lo, hi, 21) for lo, hi in box), indexing="ij")])
+    x_star = cand[np.argmax(model.predict(cand))]
+    exact = mc.discrepancy(name)  # (gamma, tp, vp)
+    best = mc.maximum(name)
+    fig, axes = plt.subplots(3, 3, figsize=(14, 12), layout="constrained")
+    for row, (xa, ya) in enumerate(PLANES):
+        ia, ib = names.index(xa), names.index(ya)
+        (fixed,) = {0, 1, 2} - {ia, ib}
+        u, v = np.linspace(*box[ia], grid), np.linspace(*box[ib], grid)
+        U, V = np.meshgrid(u, v)
+        pts = np.tile(x_star, (U.size, 1))
+        pts[:, ia], pts[:, ib] = U.ravel(), V.ravel()
+        mu, sd = model.predict(pts, return_std=True)
+        log10_ei = np.maximum(log_normalised_ei(mu, sd, mu_star) / np.log(10), -8.0)
+        k = int(np.argmin(np.abs(axes_of[names[fixed]] - x_star[fixed])))
+        # exact's axes are (gamma_p, tp, vp): with ia < ib the plane is (y, x), as drawn
+        mc_plane = np.take(exact, k, axis=2 - fixed)
+        mc_u, mc_v = axes_of[xa], axes_of[ya]
+        at = f"{names[fixed]} = {x_star[fixed]:.3g}"
+        panels = ((mc_u, mc_v, mc_plane * SCALE[name], f"MC ({names[fixed]} = "
+                   f"{axes_of[names[fixed]][k]:.3g}): {LABELS[name]}", "viridis"),
+                  (u, v, mu.reshape(U.shape) * SCALE[name], f"Kriging mean at {at}", "viridis"),
+                  (u, v, log10_ei.reshape(U.shape), rf"$\log_{{10}}$ EI/$\mu^*$ at {at}",
+                   "magma"))
+        for ax, (px, py, data, title, cmap) in zip(axes[row], panels, strict=True):
+            mesh = ax.pcolormesh(px, py, data, cmap=cmap, shading="auto")
+            fig.colorbar(mesh, ax=ax)
+            ax.plot(X[:, ia], X[:, ib], "o", mfc="w", mec="k", ms=4)
+            ax.plot(x_star[ia], x_star[ib], "wP", ms=10, mec="k")
+            ax.set(xlabel=AXIS_LABELS[xa], ylabel=AXIS_LABELS[ya], title=title)
+        axes[row][0].plot(best[xa], best[ya], "r*", ms=14, mec="k")
+    fig.suptitle(f"{name}: {len(X)} tests; planes through the Kriging maximiser (+), "
+                 "MC maximum (red star)")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def campaign_figures(ecfg, models: dict, X: np.ndarray, history: list[dict], maxima: dict,
                      mc: MCMap, out: Path) -> list[Path]:
     paths = [figure5_convergence(history, mc, out / "figure5_convergence.png")]
+    last = history[-1] if history else None
     for number, (j, name) in zip((6, 7, 8), enumerate(RESPONSE_NAMES), strict=True):
-        if j in models:
+        if j not in models:
+            continue
+        if mc.gamma_p is None:
             paths.append(surrogate_map_figure(name, models[j], mc, X,
                                               out / f"figure{number}_{name}_map.png"))
+        elif last is not None:
+            mu_star = last["mu_star"][last["objectives"].index(j)]
+            paths.append(surrogate_slices_figure(name, models[j], mu_star, mc, X,
+                                                 out / f"figure{number}_{name}_slices.png"))
     best = maxima["peak_du"]
-    paths.append(hysteresis_figure(ecfg, round(best["vp"], 3), round(best["tp"], 3),
+    at = {k: round(v, 3) for k, v in best.items() if k in ("vp", "tp", "gamma_p")}
+    paths.append(hysteresis_figure(experiment_at(ecfg, at), at["vp"], at["tp"],
                                    out / "figure9_hysteresis_at_maximum.png"))
     return paths
 
@@ -115,24 +180,28 @@ def write_campaign_report(campaign, mc: MCMap) -> dict:
         exact = mc.maximum(name)
         compare[name] = {**exact, "found_over_mc": found["value"] / exact["value"]}
     summary["mc_maxima"] = compare
+    heads = [{"vp": "Vp", "tp": "Tp", "gamma_p": "gamma_p"}[k] for k in campaign.parameters]
+    where = ", ".join(heads)
+
+    def at(entry: dict) -> str:
+        return ", ".join(f"{entry[k]:.3f}" for k in campaign.parameters)
+
     lines = [
         "# SSTP campaign", "",
         f"{summary['n_tests']} HS tests, stop: {summary['stop_reason']}, "
         f"wall {summary['wall_s']:.1f} s. Data: [campaign.json](campaign.json).", "",
-        "| discrepancy | found max | at (Vp, Tp) | MC max | at (Vp, Tp) | found / MC |",
+        f"| discrepancy | found max | at ({where}) | MC max | at ({where}) | found / MC |",
         "|---|---|---|---|---|---|",
     ]
     for name, found in summary["maxima"].items():
         c = compare[name]
-        lines.append(
-            f"| {name} | {found['value']:.5g} | ({found['vp']:.3f}, {found['tp']:.3f}) | "
-            f"{c['value']:.5g} | ({c['vp']:.3f}, {c['tp']:.3f}) | {c['found_over_mc']:.4f} |"
-        )
-    lines += ["", "| test | Vp | Tp | HS peak du | HS peak r | HS energy | bag |",
-              "|---|---|---|---|---|---|---|"]
+        lines.append(f"| {name} | {found['value']:.5g} | ({at(found)}) | "
+                     f"{c['value']:.5g} | ({at(c)}) | {c['found_over_mc']:.4f} |")
+    lines += ["", f"| test | {' | '.join(heads)} | HS peak du | HS peak r | HS energy | bag |",
+              "|---" * (len(heads) + 5) + "|"]
     for t in campaign.tests:
         bag = f"[{t['bag']}]({t['bag']})" if t.get("bag") else "-"
-        lines.append(f"| {t['id']} | {t['vp']:.3f} | {t['tp']:.3f} | {t['hs']['peak_du']:.4f} | "
+        lines.append(f"| {t['id']} | {at(t).replace(', ', ' | ')} | {t['hs']['peak_du']:.4f} | "
                      f"{t['hs']['peak_r']:.0f} | {t['hs']['energy']:.0f} | {bag} |")
     lines += ["", "## Figures", ""] + [f"![{p.stem}]({p.name})" for p in paths]
     (out / "summary.md").write_text("\n".join(lines) + "\n")

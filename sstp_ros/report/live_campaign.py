@@ -44,7 +44,7 @@ def campaign_state(campaign) -> dict:
     state: dict = {
         "n_tests": len(campaign.tests), "n_init": p.n_init, "stopping_rule": p.stopping,
         "tol": p.tol, "max_tests": p.max_tests,
-        "tests": [{"id": t["id"], "vp": t["vp"], "tp": t["tp"],
+        "tests": [{"id": t["id"], **{k: t[k] for k in campaign.parameters},
                    "delta": dict(zip(RESPONSE_NAMES, t["delta"], strict=True))}
                   for t in campaign.tests],
         "maxima": campaign.maxima() if campaign.tests else {},
@@ -60,7 +60,8 @@ def campaign_state(campaign) -> dict:
         max_norm_ei=dict(zip(names, entry["max_norm_ei"], strict=True)),
         stopping_quantity=stopping_quantity(entry),
         next=(None if entry["chosen_x"] is None else
-              {"vp": entry["chosen_x"][0], "tp": entry["chosen_x"][1], "step": entry["step"],
+              {**dict(zip(campaign.parameters, entry["chosen_x"], strict=True)),
+               "step": entry["step"],
                "objective": (None if entry["chosen_j"] is None
                              else RESPONSE_NAMES[entry["chosen_j"]])}),
         stop=entry["stop"],
@@ -87,12 +88,19 @@ def surrogates(campaign) -> dict[str, bytes]:
 
 def surrogate_png(name: str, model, bounds: np.ndarray, X: np.ndarray, mu_star: float,
                   chosen: list[float] | None, grid: int = GRID) -> bytes:
-    """Kriging mean (left) and log10 of the normalised EI (right) over the box, with the tested
-    points (white) and the next test (red star), as PNG bytes."""
+    """Kriging mean (left) and log10 of the normalised EI (right) over the (Vp, Tp) box, with
+    the tested points (white) and the next test (red star), as PNG bytes. A 3-D campaign's
+    plane is the one through the next test's gamma_p (the box's middle when none)."""
     vp = np.linspace(*bounds[0], grid)
     tp = np.linspace(*bounds[1], grid)
     VP, TP = np.meshgrid(vp, tp)
-    mu, sd = model.predict(np.column_stack([VP.ravel(), TP.ravel()]), return_std=True)
+    pts = [VP.ravel(), TP.ravel()]
+    plane = ""
+    if len(bounds) == 3:
+        gamma_p = chosen[2] if chosen is not None else float(np.mean(bounds[2]))
+        pts.append(np.full(VP.size, gamma_p))
+        plane = f", plane gamma_p = {gamma_p:.3f}"
+    mu, sd = model.predict(np.column_stack(pts), return_std=True)
     log10_ei = log_normalised_ei(mu, sd, mu_star) / np.log(10)
     fig = Figure(figsize=(9, 3.6), dpi=80, layout="constrained")
     axes = fig.subplots(1, 2)
@@ -104,9 +112,9 @@ def surrogate_png(name: str, model, bounds: np.ndarray, X: np.ndarray, mu_star: 
         fig.colorbar(mesh, ax=ax)
         ax.plot(X[:, 0], X[:, 1], "o", mfc="w", mec="k", ms=5)
         if chosen is not None:
-            ax.plot(*chosen, "r*", ms=14, mec="k")
+            ax.plot(*chosen[:2], "r*", ms=14, mec="k")
         ax.set(xlabel="Vp [m/s]", ylabel="Tp [s]", title=title)
-    fig.suptitle(f"{name}: {len(X)} tests, mu* = {mu_star * SCALE[name]:.4g}")
+    fig.suptitle(f"{name}: {len(X)} tests, mu* = {mu_star * SCALE[name]:.4g}{plane}")
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     return buf.getvalue()
