@@ -1,7 +1,8 @@
 """Does the SSTP stop on a decoy? Success rate and tests used per stopping rule, on a generated
 family of narrow-peak-plus-decoy functions and on four standard test functions.
 
-Run: python bench/decoy_family.py [--quick] [--seeds 10] [--workers 2] [--rules ...] [--out F]
+Run: python bench/decoy_family.py [--quick] [--seeds 10] [--workers 2] [--scheduler ADDRESS]
+[--rules ...] [--out F]
 [--functions 50] [--first 0] [--dims 2 3] [--options JSON] [--no-standard] (prints figures,
 asserts nothing). Success = the best tested value is within 1 % of the function's range of its
 maximum when the campaign stops, within `--budget` (30) tests. Last, how close a maximin design
@@ -29,18 +30,22 @@ import json
 import os
 import sys
 import time
-from multiprocessing import Pool
 from pathlib import Path
 
-# One BLAS thread per worker on 2 cores: set before numpy loads OpenBLAS, or every forked
-# worker runs two threads and the benchmark takes ~5x longer.
+# One BLAS thread per process on 2 cores (Dask's workers get it by default; this is for
+# --workers 1): set before numpy loads OpenBLAS, or the benchmark takes ~5x longer.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 from scipy.optimize import minimize  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
+TEST_DIR = str(Path(__file__).resolve().parents[1] / "test")
+sys.path.insert(0, TEST_DIR)
+# the workers (started after this) import test_protocol too; a remote cluster's workers need
+# the repository's bench/ and test/ on their PYTHONPATH themselves
+os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [TEST_DIR, os.environ.get("PYTHONPATH")]))
 from test_protocol import PROBLEMS  # noqa: E402
 
+from sstp_ros.parallel import run_tasks  # noqa: E402
 from sstp_ros.protocol import SSTP, run_protocol  # noqa: E402
 from sstp_ros.protocol.design import (  # noqa: E402
     from_unit,
@@ -223,7 +228,8 @@ def main() -> None:
     p.add_argument("--options", type=json.loads, default={},
                    help='SSTP keywords for every rule, as JSON: \'{"resolution": 0}\'')
     p.add_argument("--budget", type=int, default=30)
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int, default=2, help="local Dask worker processes")
+    p.add_argument("--scheduler", default=None, help="a Dask cluster's address instead")
     p.add_argument("--rules", nargs="+", default=list(RULES), choices=list(RULES))
     p.add_argument("--no-standard", action="store_true")
     p.add_argument("--out", help="write every run as JSON lines here")
@@ -242,14 +248,17 @@ def main() -> None:
             for n in names for rule in args.rules for s in range(seeds)]
     t0 = time.perf_counter()
     rows = []
-    with Pool(min(args.workers, 2)) as pool, open(args.out or os.devnull, "w") as log:
-        for out in pool.imap_unordered(run_one, jobs):  # --out: one line per run as it ends
+    workers = min(args.workers, 2)
+    with open(args.out or os.devnull, "w") as log:
+        for _, out in run_tasks(run_one, [(job,) for job in jobs], workers=workers,
+                                scheduler=args.scheduler):  # --out: a line per run as it ends
             rows.extend(out)
             log.write("".join(json.dumps(r) + "\n" for r in out))
             log.flush()
     wall = time.perf_counter() - t0
     print(f"{len(names)} problems x {seeds} seeds, budget {args.budget}, options {args.options}, "
-          f"{min(args.workers, 2)} workers: {wall:.0f} s wall, load {os.getloadavg()[0]:.1f}")
+          f"{args.scheduler or workers} workers: {wall:.0f} s wall, "
+          f"load {os.getloadavg()[0]:.1f}")
     print("\n".join(summarise(rows)))
     print("\n".join(coverage(names, args.budget)))
 

@@ -249,7 +249,7 @@ def cmd_mc_map(args) -> int:
 
     cfg = load_experiment(args.config)
     out = Path(args.out)
-    mc = compute_mc_map(cfg, args.n)
+    mc = compute_mc_map(cfg, args.n, workers=args.workers, scheduler=args.scheduler)
     save_mc_map(mc, out / "mc_map.npz")
     png = mc_map_figure(mc, out / "mc_map.png")
     maxima = {k: mc.maximum(k) for k in mc.hs}
@@ -276,8 +276,8 @@ def cmd_bench(args) -> int:
     from sstp_ros.benchmarks import bench_mc
 
     if args.what == "mc":
-        _print(bench_mc(load_experiment(args.config), args.samples, workers=args.workers),
-               args.json)
+        _print(bench_mc(load_experiment(args.config), args.samples, workers=args.workers,
+                        scheduler=args.scheduler), args.json)
         return 0
     if args.what == "loop":
         from sstp_ros.hs_test import HSTestOptions
@@ -369,10 +369,19 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --lab: switch the configured delay compensation off")
     sp.set_defaults(func=cmd_simulate)
 
+    def parallel_options(sp, prefix: str = "") -> None:
+        sp.add_argument("--workers", type=positive_int, default=None,
+                        help=f"{prefix}local Dask worker processes (default: one per CPU; "
+                             "1: serial, no Dask)")
+        sp.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help=f"{prefix}run on the Dask cluster at ADDRESS (tcp://host:8786)")
+
     sp = sub.add_parser("mc-map", help="Monte Carlo grid of the three discrepancies")
     common(sp)
-    sp.add_argument("--n", type=int_at_least(2), default=40, help="grid points per axis")
+    sp.add_argument("--n", type=int_at_least(2), default=40,
+                    help="grid points per axis (n^3 with bounds.gamma_p)")
     sp.add_argument("--out", default="runs/mc-map")
+    parallel_options(sp)
     sp.set_defaults(func=cmd_mc_map)
 
     sp = sub.add_parser("figures", help="the paper's Figures 3 and 4 as PNG")
@@ -387,8 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("what", choices=("mc", "loop"))
     sp.add_argument("--samples", type=positive_int, default=1000,
                     help="mc: Monte Carlo samples")
-    sp.add_argument("--workers", type=positive_int, default=None,
-                    help="mc: worker processes (default: one per CPU)")
+    parallel_options(sp, "mc: ")
     sp.add_argument("--rate", type=positive_float, default=1000.0,
                     help="loop: step rate [Hz] (1/dt)")
     sp.add_argument("--duration", type=positive_float, default=5.0,

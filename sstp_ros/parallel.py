@@ -56,12 +56,12 @@ def client(workers: int, scheduler: str | None = None):
                          "(or run with --workers 1)") from None
     if scheduler:
         try:
-            _CLIENTS[key] = Client(scheduler, timeout="10s")
+            _CLIENTS[key] = Client(scheduler, timeout="5s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise InputError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     else:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+                               dashboard_address=":0", silence_logs=logging.ERROR)
         _CLIENTS[key] = Client(cluster)
     return _CLIENTS[key]
 
@@ -82,9 +82,9 @@ def run_tasks(fn: Callable, tasks: Iterable[tuple], *, workers: int | None = Non
         for i, args in enumerate(tasks):
             yield i, fn(*args)
         return
+    dask = client(workers, scheduler)
     from distributed import as_completed
 
-    dask = client(workers, scheduler)
     futures = [dask.submit(fn, *args, pure=False) for args in tasks]
     index = {f.key: i for i, f in enumerate(futures)}
     for future in as_completed(futures):

@@ -17,52 +17,73 @@ from sstp_ros.campaign import (
 from sstp_ros.config import ConfigError
 
 
-@pytest.fixture
-def small_campaign(tmp_path):
-    """Verification #2 on a 6 s record with a small budget: the same code, fast."""
+def _small(tmp_path: Path, config: str, max_tests: int, **protocol) -> Path:
+    """A verification campaign on a 6 s record with a small budget: the same code, fast."""
     exp = yaml.safe_load(Path("config/structure_2dof.yaml").read_text())
     exp["simulation"]["duration"] = 6.0
     (tmp_path / "exp.yaml").write_text(yaml.safe_dump(exp))
-    camp = yaml.safe_load(Path("config/verification2.yaml").read_text())
+    camp = yaml.safe_load(Path(config).read_text())
     camp["experiment"] = "exp.yaml"
-    camp["protocol"].update(max_tests=9, min_tests=9, n_candidates=512)
+    camp["protocol"].update(max_tests=max_tests, min_tests=max_tests, n_candidates=512,
+                            **protocol)
     path = tmp_path / "campaign.yaml"
     path.write_text(yaml.safe_dump(camp))
     return path
+
+
+@pytest.fixture
+def small_campaign(tmp_path):
+    """Verification #2, 9 tests."""
+    return _small(tmp_path, "config/verification2.yaml", 9)
+
+
+@pytest.fixture(params=["2d", "3d"])
+def resumable_campaign(request, tmp_path):
+    """Verification #2 (9 tests), and the 3-D SSTP over (Vp, Tp, gamma_p) (9 tests, 6 of
+    them the initial design)."""
+    if request.param == "2d":
+        return _small(tmp_path, "config/verification2.yaml", 9)
+    return _small(tmp_path, "config/verification3d.yaml", 9, n_init=6)
 
 
 class Crash(RuntimeError):
     pass
 
 
-def test_resumed_campaign_equals_uninterrupted(small_campaign, tmp_path):
-    ccfg, ecfg = load_campaign(small_campaign)
+def test_resumed_campaign_equals_uninterrupted(resumable_campaign, tmp_path):
+    """Stopped by a crash at test 6 (2-D: in the initial design; 3-D: after the first
+    refit), then resumed: the same decisions, the same points (gamma_p too), no HS test
+    repeated."""
+    ccfg, ecfg = load_campaign(resumable_campaign)
+    cut = 6 if len(ecfg.bounds.parameters) == 2 else 7
     whole = Campaign(ccfg, ecfg, tmp_path / "whole", offline_hs_runner(ecfg, ccfg.hs.ideal))
     whole.run()
 
     runs = []
     real = offline_hs_runner(ecfg, ccfg.hs.ideal)
 
-    def crashing(test_id, vp, tp, seed):
-        if test_id == 6:
+    def crashing(test_id, point, seed):
+        if test_id == cut:
             raise Crash
         runs.append(test_id)
-        return real(test_id, vp, tp, seed)
+        return real(test_id, point, seed)
 
     with pytest.raises(Crash):
         Campaign(ccfg, ecfg, tmp_path / "cut", crashing).run()
     saved = json.loads((tmp_path / "cut" / "campaign.json").read_text())
-    assert [t["id"] for t in saved["tests"]] == list(range(6))  # nothing recorded was lost
+    assert [t["id"] for t in saved["tests"]] == list(range(cut))  # nothing recorded was lost
 
-    def counting(test_id, vp, tp, seed):
+    def counting(test_id, point, seed):
         runs.append(test_id)
-        return real(test_id, vp, tp, seed)
+        return real(test_id, point, seed)
 
     resumed = Campaign(ccfg, ecfg, tmp_path / "cut", counting, resume=True)
     resumed.run()
     assert runs == list(range(len(whole.tests)))  # no finished HS test repeated
     np.testing.assert_array_equal(resumed.sstp.X, whole.sstp.X)
+    assert resumed.sstp.X.shape[1] == len(ecfg.bounds.parameters)
     assert [t["hs"] for t in resumed.tests] == [t["hs"] for t in whole.tests]
+    assert json.dumps(resumed.sstp.history) == json.dumps(whole.sstp.history)  # decisions
 
 
 def test_noise_seed_depends_on_campaign_seed_and_test_id():
@@ -93,9 +114,9 @@ def test_incomplete_bag_is_retried_then_kept_never_dropped(small_campaign, tmp_p
     real = offline_hs_runner(ecfg, ccfg.hs.ideal)
     attempts: dict[int, int] = {}
 
-    def runner(test_id, vp, tp, seed):
+    def runner(test_id, point, seed):
         attempts[test_id] = attempts.get(test_id, 0) + 1
-        result = real(test_id, vp, tp, seed)
+        result = real(test_id, point, seed)
         if test_id == 1 or (test_id == 2 and attempts[2] == 1):
             counts = {"bag_complete": False, "bag_commands": 2995, "bag_measurements": 2994}
             raise IncompleteRecord(f"test {test_id}: incomplete bag", {**result, **counts})
@@ -107,7 +128,7 @@ def test_incomplete_bag_is_retried_then_kept_never_dropped(small_campaign, tmp_p
     assert summary["incomplete_bags"] == [1] and summary["n_tests"] == 9
     saved = json.loads((tmp_path / "c" / "campaign.json").read_text())
     kept = saved["tests"][1]
-    assert kept["hs"] == real(1, kept["vp"], kept["tp"], kept["seed"])  # not lost
+    assert kept["hs"] == real(1, {"vp": kept["vp"], "tp": kept["tp"]}, kept["seed"])  # kept
     assert not kept["bag_complete"] and kept["bag_measurements"] == 2994
     assert kept["attempts"] == 1 + ccfg.hs.max_retries
     assert saved["tests"][2]["bag_complete"] and saved["tests"][2]["attempts"] == 2

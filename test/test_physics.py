@@ -270,18 +270,27 @@ def test_monte_carlo_batch_equals_scalar_bit_for_bit(cfg):
                 assert batch[key][i] == one[key][0]
 
 
-def test_monte_carlo_over_worker_processes_gives_the_same_bits(cfg):
-    """Split over 3 forked workers (uneven chunks) = one serial batch = one-by-one runs."""
+def test_monte_carlo_on_dask_gives_the_serial_bits(cfg):
+    """3-D rows (a gamma_p each) as 3 uneven tasks on a 2-worker Dask LocalCluster (its
+    address, as a remote cluster is given) = one serial batch = one-by-one runs."""
+    from distributed import LocalCluster
+
     from sstp_ros.physics.monte_carlo import monte_carlo
 
     n = 7
     short, vp, tp = _mc_inputs(cfg, n, duration=2.0, seed=5)
-    split = monte_carlo(short, vp, tp, workers=3)
-    serial = monte_carlo(short, vp, tp, workers=1, chunk=4)
+    gamma_p = np.linspace(1.5, 2.7, n)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                      dashboard_address=":0") as cluster:
+        split = monte_carlo(short, vp, tp, gamma_p=gamma_p, scheduler=cluster.scheduler_address,
+                            tasks=3)
+    serial = monte_carlo(short, vp, tp, workers=1, chunk=4, gamma_p=gamma_p)
     for model in ("hs", "cs"):
         for key in RESPONSE_NAMES:
             np.testing.assert_array_equal(split[model][key], serial[model][key])
-        one = simulate(short, vp[n - 1], tp[n - 1], model).responses
+        one = simulate(short, vp[n - 1], tp[n - 1], model, gamma_p=gamma_p[n - 1]).responses
         assert all(split[model][k][n - 1] == one[k][0] for k in RESPONSE_NAMES)
+    other = simulate(short, vp[n - 1], tp[n - 1], "hs").responses  # the config's 2.41
+    assert other["peak_du"][0] != serial["hs"]["peak_du"][n - 1]
     with pytest.raises(ValueError, match="workers = 0"):
         monte_carlo(short, vp, tp, workers=0)

@@ -70,14 +70,20 @@ def hysteresis_figure(cfg: ExperimentConfig, vp: float, tp: float, path: Path) -
 
 
 def mc_map_figure(mc: MCMap, path: Path) -> Path:
+    """The three MC discrepancy maps over (Vp, Tp); a 3-D map's plane is the one of each
+    maximum's gamma_p."""
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for ax, name in zip(axes, RESPONSE_NAMES, strict=True):
         d = mc.discrepancy(name) * SCALE[name]
+        best = mc.maximum(name)
+        title = f"MC {LABELS[name]}"
+        if mc.gamma_p is not None:
+            d = d[int(np.argmin(np.abs(mc.gamma_p - best["gamma_p"])))]
+            title += rf" at $\gamma_p$ = {best['gamma_p']:.3g}"
         cs = ax.contourf(mc.vp, mc.tp, d, levels=20, cmap="viridis")
         fig.colorbar(cs, ax=ax, label=LABELS[name])
-        best = mc.maximum(name)
         ax.plot(best["vp"], best["tp"], "r*", ms=12)
-        ax.set(xlabel="Vp [m/s]", ylabel="Tp [s]", title=f"MC {LABELS[name]}")
+        ax.set(xlabel="Vp [m/s]", ylabel="Tp [s]", title=title)
     return _save(fig, path)
 
 
