@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import os
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
@@ -39,8 +40,12 @@ def dask_available() -> bool:
 
 
 def default_workers() -> int:
-    """One worker per CPU where Dask is installed; 1 (serial, in-process) without it."""
-    return cpu_count() if dask_available() else 1
+    """One worker per CPU where Dask is installed; 1 (serial, in-process) without it, and in
+    a process that runs threads of its own (a node: rclpy): the workers a node would start
+    are in no launcher's PID file, so a killed node would leave them behind."""
+    if not dask_available() or (threading.active_count() > 1 and not _CLIENTS):
+        return 1
+    return cpu_count()
 
 
 def client(workers: int, scheduler: str | None = None):

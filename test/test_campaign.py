@@ -15,6 +15,8 @@ from sstp_ros.campaign import (
     offline_hs_runner,
 )
 from sstp_ros.config import ConfigError
+from sstp_ros.report.campaign_figures import write_campaign_report
+from sstp_ros.report.mc_map import compute_mc_map
 
 
 def _small(tmp_path: Path, config: str, max_tests: int, **protocol) -> Path:
@@ -84,6 +86,15 @@ def test_resumed_campaign_equals_uninterrupted(resumable_campaign, tmp_path):
     assert resumed.sstp.X.shape[1] == len(ecfg.bounds.parameters)
     assert [t["hs"] for t in resumed.tests] == [t["hs"] for t in whole.tests]
     assert json.dumps(resumed.sstp.history) == json.dumps(whole.sstp.history)  # decisions
+    if len(ecfg.bounds.parameters) == 3:  # its report: a 3 x 3 x 3 MC grid, slices
+        summary = write_campaign_report(resumed, compute_mc_map(ecfg, 3, workers=1))
+        assert set(summary["mc_maxima"]["energy"]) >= {"vp", "tp", "gamma_p", "found_over_mc"}
+        assert all(1.5 <= t["gamma_p"] <= 2.7 for t in resumed.tests)
+        names = sorted(Path(f).name for f in summary["figures"])
+        assert names == ["figure5_convergence.png", "figure6_peak_du_slices.png",
+                         "figure7_peak_r_slices.png", "figure8_energy_slices.png",
+                         "figure9_hysteresis_at_maximum.png"]
+        assert "| test | Vp | Tp | gamma_p |" in Path(summary["summary"]).read_text()
 
 
 def test_noise_seed_depends_on_campaign_seed_and_test_id():

@@ -38,6 +38,10 @@ def _write(tmp_path, mutate) -> Path:
          "specimen.0.hs_model.bouc_wen.degradation", "du2"),
         (lambda d: d["specimen"][0].update(dofs=[0, 5]), "(top level)", "DOF 5"),
         (lambda d: d["bounds"].update(vp=[0.6, 0.2]), "bounds", "upper bound"),
+        (lambda d: d["bounds"].update(gamma_p=[0.9, 2.0]), "bounds.gamma_p.0", "greater"),
+        (lambda d: d["bounds"].update(gamma_p=[2.5, 2.0]), "bounds", "gamma_p: upper bound"),
+        (lambda d: d.update(ground_motion={"type": "at2", "file": "x.AT2"},
+                            bounds={"gamma_p": [1.5, 2.7]}), "(top level)", "has no gamma_p"),
     ],
 )
 def test_bad_config_names_file_and_key(tmp_path, mutate, key, fragment):
@@ -106,3 +110,17 @@ def test_malformed_at2_names_file_and_line(tmp_path, edit, fragment):
     with pytest.raises(AT2FormatError) as err:
         read_at2(path)
     assert str(path) in str(err.value) and fragment in str(err.value)
+
+
+def test_a_3d_test_point_sets_the_pulse_and_is_checked_against_the_bounds():
+    from sstp_ros.config import check_test_point, experiment_at
+
+    flat = load_experiment("config/structure_2dof.yaml")
+    cfg = flat.model_copy(update={"bounds": flat.bounds.model_copy(update={"gamma_p": [1.5, 2.7]})})
+    assert cfg.bounds.parameters == ("vp", "tp", "gamma_p")
+    assert experiment_at(cfg, {"vp": 0.3, "tp": 2.0}) is cfg  # 2-D: the config's pulse
+    test = experiment_at(cfg, {"vp": 0.3, "tp": 2.0, "gamma_p": 1.8})
+    assert test.ground_motion.gamma_p == 1.8 and cfg.ground_motion.gamma_p == 2.41
+    check_test_point(test, 0.3, 2.0)
+    with pytest.raises(ValueError, match=r"gamma_p = 2\.9 outside bounds\.gamma_p \[1\.5, 2\.7\]"):
+        check_test_point(experiment_at(cfg, {"vp": 0.3, "tp": 2.0, "gamma_p": 2.9}), 0.3, 2.0)

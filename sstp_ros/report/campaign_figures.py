@@ -98,9 +98,8 @@ PLANES = (("vp", "tp"), ("vp", "gamma_p"), ("tp", "gamma_p"))  # (x, y) of the 3
 def surrogate_slices_figure(name: str, model, mu_star: float, mc: MCMap, X: np.ndarray,
                             path: Path, grid: int = 40) -> Path:
     """A 3-D campaign's surrogate: three planes through the Kriging maximiser x* (rows), each
-    with the MC discrepancy on the grid plane nearest to x* (the MC maximum's plane shown
-    by its star when it lies on it), the final Kriging mean and log10 EI/mu*; the tests are
-    projected onto every plane."""
+    with the MC discrepancy on the grid plane nearest to x*, the final Kriging mean and
+    log10 EI/mu*; the tests and the MC maximum (red star) are projected onto every plane."""
     axes_of = {"vp": mc.vp, "tp": mc.tp, "gamma_p": mc.gamma_p}
     names = ("vp", "tp", "gamma_p")
     box = np.array([[a[0], a[-1]] for a in axes_of.values()])
