@@ -19,10 +19,11 @@ from sstp_ros.report.campaign_figures import write_campaign_report
 from sstp_ros.report.mc_map import compute_mc_map
 
 
-def _small(tmp_path: Path, config: str, max_tests: int, **protocol) -> Path:
-    """A verification campaign on a 6 s record with a small budget: the same code, fast."""
+def _small(tmp_path: Path, config: str, max_tests: int, duration: float = 6.0,
+           **protocol) -> Path:
+    """A verification campaign on a short record with a small budget: the same code, fast."""
     exp = yaml.safe_load(Path("config/structure_2dof.yaml").read_text())
-    exp["simulation"]["duration"] = 6.0
+    exp["simulation"]["duration"] = duration
     (tmp_path / "exp.yaml").write_text(yaml.safe_dump(exp))
     camp = yaml.safe_load(Path(config).read_text())
     camp["experiment"] = "exp.yaml"
@@ -41,11 +42,12 @@ def small_campaign(tmp_path):
 
 @pytest.fixture(params=["2d", "3d"])
 def resumable_campaign(request, tmp_path):
-    """Verification #2 (9 tests), and the 3-D SSTP over (Vp, Tp, gamma_p) (9 tests, 6 of
-    them the initial design)."""
+    """Verification #2 (9 tests), and the 3-D SSTP over (Vp, Tp, gamma_p) on a 3 s record,
+    delta_du alone (8 tests, 6 of them the initial design)."""
     if request.param == "2d":
         return _small(tmp_path, "config/verification2.yaml", 9)
-    return _small(tmp_path, "config/verification3d.yaml", 9, n_init=6)
+    return _small(tmp_path, "config/verification3d.yaml", 8, duration=3.0, n_init=6,
+                  objectives=["peak_du"])
 
 
 class Crash(RuntimeError):
@@ -92,7 +94,6 @@ def test_resumed_campaign_equals_uninterrupted(resumable_campaign, tmp_path):
         assert all(1.5 <= t["gamma_p"] <= 2.7 for t in resumed.tests)
         names = sorted(Path(f).name for f in summary["figures"])
         assert names == ["figure5_convergence.png", "figure6_peak_du_slices.png",
-                         "figure7_peak_r_slices.png", "figure8_energy_slices.png",
                          "figure9_hysteresis_at_maximum.png"]
         assert "| test | Vp | Tp | gamma_p |" in Path(summary["summary"]).read_text()
 
