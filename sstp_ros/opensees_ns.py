@@ -170,20 +170,22 @@ def offline_runners(script: OpenSeesScript, cfg: ExperimentConfig, ideal: bool,
     """The campaign's (HS, CS) runners, both the script against an in-process site: the HS
     on the emulated lab (``hs_model``, the actuator and noise unless ``ideal``, the test's
     noise seed), the CS on the specimen's numerical model (``cs_model``, ideal)."""
+    from sstp_ros.config import experiment_at
     from sstp_ros.physics.responses import RESPONSE_NAMES
     from sstp_ros.site.specimen import SpecimenBackend
 
     def split(result: dict) -> dict:
         return {**{k: result[k] for k in RESPONSE_NAMES}, "site": site_figures(result)}
 
-    def hs(test_id: int, vp: float, tp: float, seed: int) -> dict:
-        backend = SpecimenBackend.from_experiment(cfg, "hs", ideal=ideal, seed=seed)
-        return split(run_script_test(script, cfg, vp, tp, backend,
-                                     run_dir(out_dir, test_id, "hs")))
+    def run(test_id: int, point: dict[str, float], kind: str, backend: SiteBackend) -> dict:
+        return split(run_script_test(script, experiment_at(cfg, point), point["vp"],
+                                     point["tp"], backend, run_dir(out_dir, test_id, kind)))
 
-    def cs(test_id: int, vp: float, tp: float) -> dict:
-        backend = SpecimenBackend.from_experiment(cfg, "cs")
-        return split(run_script_test(script, cfg, vp, tp, backend,
-                                     run_dir(out_dir, test_id, "cs")))
+    def hs(test_id: int, point: dict[str, float], seed: int) -> dict:
+        return run(test_id, point, "hs",
+                   SpecimenBackend.from_experiment(cfg, "hs", ideal=ideal, seed=seed))
+
+    def cs(test_id: int, point: dict[str, float]) -> dict:
+        return run(test_id, point, "cs", SpecimenBackend.from_experiment(cfg, "cs"))
 
     return hs, cs

@@ -31,10 +31,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from sstp_ros import bag
 from sstp_ros import contract as c
 from sstp_ros.campaign import Campaign, IncompleteRecord, load_campaign, ns_script
+from sstp_ros.config import experiment_at, load_experiment
 from sstp_ros.hs_test import HSTestError, LabClient, PSServoFigures, recorded_streams
 from sstp_ros.nodes.ns_node import NS_NODE_NAME, ms_percentiles
 from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
@@ -226,7 +228,7 @@ class DDSTestRunner:
         self.view: CampaignView | None = None  # set once the campaign exists
         self._tmp = Path(tempfile.mkdtemp(prefix="sstp-supervisor-"))
 
-    def __call__(self, test_id: int, vp: float, tp: float, seed: int) -> dict:
+    def __call__(self, test_id: int, point: dict[str, float], seed: int) -> dict:
         client = self.client
         bag_rel = Path("bags") / f"test_{test_id:03d}"
         bag_dir = self.out_dir / bag_rel
@@ -239,7 +241,7 @@ class DDSTestRunner:
         if self.view is not None:
             self.view.prepare()
         name = f"test_{test_id:03d}"
-        self.configure_ns(name, vp, tp, result_file)
+        self.configure_ns(name, point, result_file)
         specimen = client.prepare_ps_for_test(seed)
         client.split(bag_dir)
         if self.view is not None:
@@ -248,7 +250,7 @@ class DDSTestRunner:
         self.servo.values.clear()  # counters restart with each activation
         try:
             since_ns = time.time_ns()
-            result = self.run_ns(test_id, name, vp, tp, result_file)
+            result = self.run_ns(test_id, name, point, result_file)
         finally:
             client.deactivate_ps()
             if self.ps_paced:  # the deactivation's report has the test's servo totals
@@ -281,16 +283,18 @@ class DDSTestRunner:
                 "ns": {**{k: result[k] for k in RESPONSE_NAMES}, **timing},
                 **({"site": result["site"]} if "site" in result else {})}
 
-    def configure_ns(self, name: str, vp: float, tp: float, result_file: Path) -> None:
+    def configure_ns(self, name: str, point: dict[str, float], result_file: Path) -> None:
         """The built-in NS node's parameters for the test."""
         self.client.set_parameters(NS_NODE_NAME, {
-            "config": str(self.experiment), "vp": vp, "tp": tp, "test_id": name,
+            "config": str(self._test_experiment(name, point)),
+            "vp": point["vp"], "tp": point["tp"], "test_id": name,
             "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,
             "result_file": str(result_file), "recorder_window": c.RECORDER_WINDOW_STEPS,
             "ps_paced": self.ps_paced,
         })
 
-    def run_ns(self, test_id: int, name: str, vp: float, tp: float, result_file: Path) -> dict:
+    def run_ns(self, test_id: int, name: str, point: dict[str, float],
+               result_file: Path) -> dict:
         """Start the NS node's test and wait for its result (``ok``, ``steps``, responses)."""
         self.client.start_ns()
         return self._wait(result_file)
@@ -304,6 +308,17 @@ class DDSTestRunner:
             k += 1
         bag_dir.rename(kept)
         return kept
+
+    def _test_experiment(self, name: str, point: dict[str, float]) -> Path:
+        """The experiment file the NS runs this test with: the campaign's, or, in a 3-D
+        campaign, a copy with the test's gamma_p (``<out>/experiments/<test>.yaml``)."""
+        if "gamma_p" not in point:
+            return self.experiment
+        cfg = experiment_at(load_experiment(self.experiment), point)
+        path = self.out_dir / "experiments" / f"{name}.yaml"
+        path.parent.mkdir(exist_ok=True)
+        path.write_text(yaml.safe_dump(cfg.model_dump(mode="json"), sort_keys=False))
+        return path
 
     def _wait(self, path: Path) -> dict:
         deadline = time.monotonic() + self.limit
@@ -332,17 +347,19 @@ class OpenSeesTestRunner(DDSTestRunner):
         super().__init__(client, **kwargs)
         self.backend, self.script, self.ecfg = backend, script, ecfg
 
-    def configure_ns(self, name: str, vp: float, tp: float, result_file: Path) -> None:
+    def configure_ns(self, name: str, point: dict[str, float], result_file: Path) -> None:
         self.backend.begin(name)
 
-    def run_ns(self, test_id: int, name: str, vp: float, tp: float, result_file: Path) -> dict:
+    def run_ns(self, test_id: int, name: str, point: dict[str, float],
+               result_file: Path) -> dict:
         backend = self.backend
 
         def announce(peer: str) -> None:
             backend.announce(self.ecfg, self.time_scale, peer)
 
         try:
-            result = run_script_test(self.script, self.ecfg, vp, tp, backend,
+            result = run_script_test(self.script, experiment_at(self.ecfg, point), point["vp"],
+                                     point["tp"], backend,
                                      run_dir(self.out_dir, test_id, "hs"), on_start=announce)
         except ScriptFailed as exc:
             return {"ok": False, "reason": str(exc), "step": backend.step}
@@ -413,7 +430,7 @@ def main(argv: list[str] | None = None) -> int:
         def progress(line: str) -> None:
             print(line, flush=True)
             t = campaign.tests[-1]
-            client.publish_status({"test_id": t["id"], "vp": t["vp"], "tp": t["tp"],
+            client.publish_status({"test_id": t["id"], **{k: t[k] for k in campaign.parameters},
                                    "n_tests": len(campaign.tests),
                                    **{f"hs_{k}": t["hs"][k] for k in RESPONSE_NAMES},
                                    **{f"max_{k}": v["value"]
@@ -422,8 +439,8 @@ def main(argv: list[str] | None = None) -> int:
         campaign.run(progress)
         runner.view.prepare()  # the final state (live only: no bag is open)
         runner.view.publish()
-        summary = write_campaign_report(campaign, cached_mc_map(ecfg, ccfg.report.mc_grid,
-                                                                args.mc_cache))
+        summary = write_campaign_report(campaign, cached_mc_map(
+            ecfg, ccfg.report.mc_grid, args.mc_cache, scheduler=ccfg.report.scheduler))
         summary["ok"] = True
         client.publish_status({"state": "done", "n_tests": summary["n_tests"]}, message="done")
     except HSTestError as exc:
