@@ -184,6 +184,17 @@ def write_json_atomic(path: Path, data: dict) -> None:
     tmp.replace(path)
 
 
+def _decisive(config: dict) -> dict:
+    """What of a campaign config decides its tests (a resume must match it): not where the
+    Monte Carlo reference runs (``report.scheduler``), which keys added since only default."""
+    try:
+        dumped = CampaignConfig.model_validate(config).model_dump(mode="json")
+    except ValidationError:
+        return config
+    dumped["report"].pop("scheduler", None)
+    return dumped
+
+
 class Campaign:
     """Drives the SSTP over a given HS runner, persisting after every test."""
 
@@ -232,7 +243,7 @@ class Campaign:
             raise FileExistsError(f"{self.path} exists: use --resume or another --out")
 
     def _restore(self, data: dict) -> None:
-        if data["config"] != self.ccfg.model_dump(mode="json"):
+        if _decisive(data["config"]) != _decisive(self.ccfg.model_dump(mode="json")):
             raise ConfigError(f"{self.path}: campaign config differs from the one given")
         self.tests = data["tests"]
         self.failed = data.get("failed", [])

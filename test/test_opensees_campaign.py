@@ -107,9 +107,9 @@ def test_two_test_campaign_with_the_opensees_ns(opensees_campaign, tmp_path):
     for t in data["tests"]:
         assert t["site"]["imposed_trials"] == t["site"]["commits"] == n_steps
         assert t["site"]["iterations"] == 0
-        hs = builtin_hs(t["id"], t["vp"], t["tp"], t["seed"])
+        hs = builtin_hs(t["id"], {"vp": t["vp"], "tp": t["tp"]}, t["seed"])
         assert max(relative(t["hs"], hs).values()) < 0.005, (t["hs"], hs)
-        cs = cs_responses(ecfg, t["vp"], t["tp"])
+        cs = cs_responses(ecfg, {"vp": t["vp"], "tp": t["tp"]})
         assert max(relative(t["cs"], cs).values()) < 0.005, (t["cs"], cs)
         for kind in ("hs", "cs"):
             assert (out / "opensees" / f"test_{t['id']:03d}_{kind}" / "nodes.txt").exists()
@@ -155,9 +155,10 @@ def test_two_test_campaign_over_dds_with_the_opensees_ns(opensees_campaign, tmp_
     for t in json.loads((out / "campaign.json").read_text())["tests"]:
         assert t["bag_complete"] and (out / t["bag"] / "metadata.yaml").exists()
         assert t["site"]["imposed_trials"] == t["ns"]["steps"] == 1500
-        hs = builtin_hs(t["id"], t["vp"], t["tp"], t["seed"])
+        hs = builtin_hs(t["id"], {"vp": t["vp"], "tp": t["tp"]}, t["seed"])
         assert max(relative(t["hs"], hs).values()) < 0.005, (t["hs"], hs)
-        assert max(relative(t["cs"], cs_responses(ecfg, t["vp"], t["tp"])).values()) < 0.005
+        cs = cs_responses(ecfg, {"vp": t["vp"], "tp": t["tp"]})
+        assert max(relative(t["cs"], cs).values()) < 0.005
 
 
 def test_a_script_that_fails_before_connecting_fails_the_test_with_its_last_line(tmp_path):
