@@ -109,7 +109,19 @@ class Listener:
         while proc.alive() and time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.01)
         assert not proc.alive(), f"replayer still running after {limit} s:\n{proc.log()}"
-        self.spin_for(0.3)  # whatever DDS still holds for us
+        self.spin_until_quiet()  # whatever DDS still holds for us
+
+    def spin_until_quiet(self, quiet: float = 0.5, limit: float = PROCESS_LIMIT) -> None:
+        """Take what the reader still holds until nothing new came for ``quiet`` s. The
+        replayer exits once every reliable sample is acked, i.e. in our reader's queue, not
+        yet taken: a fixed 0.3 s left the last 533 of 3000 untaken when a loaded suite's
+        executor took them slower than that."""
+        deadline = time.monotonic() + limit
+        last, since = self.count(), time.monotonic()
+        while time.monotonic() - since < quiet and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.01)
+            if self.count() != last:
+                last, since = self.count(), time.monotonic()
 
     def call(self, srv_type, name: str, request, timeout: float = 15.0):
         client = self.node.create_client(srv_type, name)
