@@ -20,7 +20,7 @@ from pathlib import Path
 
 import yaml
 
-from sstp_ros.campaign import load_campaign
+from sstp_ros.campaign import check_out_dir, load_campaign
 from sstp_ros.hs_test import live_spec, node_env, ros_args
 from sstp_ros.nodes.realtime import launcher_env
 from sstp_ros.processes import (
@@ -55,9 +55,8 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
         from sstp_ros.physics.servo import servo_settings
 
         servo_settings(ecfg, time_scale)
+    check_out_dir(out, resume)
     out.mkdir(parents=True, exist_ok=True)
-    if (out / "campaign.json").exists() and not resume:
-        raise FileExistsError(f"{out / 'campaign.json'} exists: use --resume or another --out")
     experiment = out / "experiment.yaml"  # the exact experiment every node uses
     experiment.write_text(yaml.safe_dump(ecfg.model_dump(mode="json"), sort_keys=False))
     (out / "summary.json").unlink(missing_ok=True)
