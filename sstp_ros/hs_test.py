@@ -25,11 +25,11 @@ from sstp_ros import contract as c
 from sstp_ros import ros_env
 from sstp_ros.config import ExperimentConfig
 from sstp_ros.processes import NodeProcess, NodeSpec, running_nodes
+from sstp_ros.startup import StartupPhases
 
 CALL_TIMEOUT = 15.0  # s, any single service call (discovery on a loaded 2-core machine)
 DRAIN_S = 0.3  # s: what a failed test gives the recorder to take the last samples
 BAG_WAIT_S = 10.0  # s: longest wait for a syncing recorder to report a test's last step
-MATCH_S = 1.0  # s: let the recorder's readers match the writers before a test starts
 #: s: how long an optional PS service (``reset_specimen``) may take to show up once the PS's
 #: lifecycle services answer (they are discovered together; this only bounds the wait)
 OPTIONAL_SERVICE_S = 2.0
@@ -62,9 +62,7 @@ class HSTestOptions:
 
 def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
     """Refuse bad input before anything is started (messages name the key)."""
-    from sstp_ros.nodes.ns_node import check_test_inputs
-
-    check_test_inputs(cfg, opts.vp, opts.tp)
+    c.check_test_inputs(cfg, opts.vp, opts.tp)
     if opts.time_scale < 0:
         raise ValueError(f"--time-scale = {opts.time_scale} must be >= 0")
     if opts.watchdog_timeout <= 0:
@@ -143,6 +141,9 @@ class LabClient:
         self._recorded: tuple[str, int, int] | None = None  # (test id, stamp, source time)
         self.node.create_subscription(c.RECORDED_TYPE, c.RECORDED_TOPIC, self._on_recorded,
                                       c.RECORDED_QOS)
+        self.statuses: dict[str, dict[str, str]] = {}  # the latest /diagnostics, by name
+        self.node.create_subscription(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, self._on_status,
+                                      c.DIAGNOSTICS_QOS)
 
     def close(self) -> None:
         import rclpy
@@ -230,22 +231,35 @@ class LabClient:
 
     def wait_recorded(self, topics: tuple[str, ...], timeout: float = 30.0,
                       node: str | None = None) -> None:
-        """Block until the recorder (or ``node``, e.g. the live view's data node) subscribes
-        to every topic (their publishers must exist)."""
-        from sstp_ros.nodes.recorder import DATA_NODE_NAME as RECORDER
+        """Block until the recorder (or ``node``, the live view's data node) subscribes to
+        every topic and its readers have matched the writers (their publishers must exist).
 
+        Matching follows discovery by a moment and must be done before a real-time test's
+        SCHED_FIFO nodes take both cores (a recorder starved of them once recorded no command
+        at all): the node reports its matched writers on /diagnostics as they change
+        (``recorder.MatchedReaders``), and that report is what is waited for.
+        """
+        from sstp_ros.nodes import live, recorder
+
+        name, status = ((node, live.STATUS_NAME) if node else
+                        (recorder.DATA_NODE_NAME, recorder.STATUS_NAME))
         deadline = time.monotonic() + timeout
+
+        def matched(topic: str) -> bool:
+            return int(self.statuses.get(status, {}).get(f"matched {topic}", 0)) > 0
+
         for topic in topics:
-            while not any(i.node_name == (node or RECORDER)
-                          for i in self.node.get_subscriptions_info_by_topic(topic)):
+            while not (any(i.node_name == name
+                           for i in self.node.get_subscriptions_info_by_topic(topic))
+                       and matched(topic)):
                 if time.monotonic() > deadline:
-                    raise HSTestError(f"{node or RECORDER} did not subscribe to {topic} in "
-                                      f"{timeout} s")
-                self.drain(0.05)
-        # endpoint matching follows discovery by a moment, and must be done before a real-time
-        # test's SCHED_FIFO nodes take both cores (measured: a recorder starved of them once
-        # recorded no command at all after a 0.3 s wait)
-        self.drain(MATCH_S)
+                    raise HSTestError(f"{name} did not subscribe to {topic} (matched to its "
+                                      f"publishers) in {timeout} s")
+                self.executor.spin_once(timeout_sec=0.02)
+
+    def _on_status(self, msg) -> None:
+        for status in msg.status:
+            self.statuses[status.name] = c.diagnostic_values(status)
 
     def _on_recorded(self, msg, info) -> None:
         self._recorded = (msg.frame_id, c.stamp_to_ns(msg.stamp), info["source_timestamp"])
@@ -329,6 +343,7 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
     Validates first (ValueError, nothing started). Failures during the run come back as
     ``ok = False`` with the reason and whatever figures the NS reported.
     """
+    phases = StartupPhases()
     check_options(cfg, opts)
     from sstp_ros.config import CompensationConfig
     from sstp_ros.nodes import live
@@ -368,19 +383,29 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
         if opts.live is not None:  # first: a viewer can connect while the others start
             specs.insert(0, live_spec(opts.live, env))
         specimen, result, since_ns = "", {}, 0
+        phases.mark("launcher")
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
+            phases.mark("nodes")
             client = LabClient()
             servo = PSServoFigures(client.node)
+            phases.mark("client")
             try:
                 specimen = client.prepare_ps()
+                phases.mark("ps_lifecycle")
                 if opts.record:
                     client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
+                    phases.mark("recorder_match")
                 if opts.live is not None:
                     client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC),
                                          node=live.DATA_NODE_NAME)
+                    phases.mark("live_match")
                 since_ns = time.time_ns()
                 client.start_ns()
                 result = client.wait_result(result_file, procs, limit)
+                if result.get("first_step_monotonic_s"):
+                    phases.mark("ns_match", result["start_monotonic_s"])
+                    phases.mark("first_step", result["first_step_monotonic_s"])
+                    result["startup_s"] = phases.result()
             except HSTestError as exc:
                 result = {"ok": False, "reason": str(exc)}
             finally:
@@ -399,7 +424,8 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
         result["specimen"] = specimen
     if opts.record:  # closed by the recorder on SIGINT when running_nodes stopped it
         result["bag"] = str(opts.record)
-        result.update(recorded_streams(opts.record, int(result.get("step") or 0)))
+        result.update(recorded_streams(opts.record, int(result.get("step") or 0),
+                                        c.dt_to_ns(cfg.simulation.dt)))
     return result
 
 
@@ -409,24 +435,39 @@ def live_spec(port: int, env: dict[str, str]) -> NodeSpec:
                     env)
 
 
-def recorded_streams(bag_dir: Path, steps: int) -> dict[str, object]:
-    """How much of the two HS streams the bag holds, against the ``steps`` the NS closed.
+def recorded_streams(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, object]:
+    """How many of the test's steps 1..`steps` the bag holds on each HS stream, counted from
+    the messages' own stamps (k * dt), not from metadata.yaml's message counts: a repeated or
+    stray message never makes up for a lost one.
 
     The recorder never back-pressures the loop, so one that falls behind by more than its
     queue loses samples; a bag that did says so here rather than passing for a full record.
+    A bag whose recorder died (not closed) is counted up to its last complete chunk, and is
+    never complete.
     """
+    import struct
+
     from sstp_ros import bag
 
+    note = ""
     try:
-        topics = bag.load_metadata(bag_dir)["topics_with_message_count"]
-    except (bag.BagError, OSError, KeyError, TypeError) as exc:
-        return {"bag_complete": False, "bag_note": f"no readable metadata.yaml in {bag_dir} "
-                                                    f"({exc})"}
-    counts = {t["topic_metadata"]["name"]: int(t["message_count"]) for t in topics}
-    out: dict[str, object] = {"bag_commands": counts.get(c.COMMAND_TOPIC, 0),
-                              "bag_measurements": counts.get(c.MEASUREMENT_TOPIC, 0)}
-    out["bag_complete"] = min(out["bag_commands"], out["bag_measurements"]) >= steps
+        bag.check_closed(bag_dir)
+    except bag.UnclosedBagError as exc:
+        note = f"{exc}; "
+    except (bag.BagError, OSError) as exc:
+        return {"bag_complete": False, "bag_note": f"no readable bag ({exc})"}
+    wanted = range(dt_ns, steps * dt_ns + 1, dt_ns)
+    stamps: dict[str, set[int]] = {c.COMMAND_TOPIC: set(), c.MEASUREMENT_TOPIC: set()}
+    try:
+        for m in bag.read_messages(bag_dir, stamps, tolerant=bool(note)):
+            stamps[m.topic].add(c.cdr_stamp_ns(m.data))
+    except (bag.BagError, OSError, struct.error) as exc:
+        return {"bag_complete": False, "bag_note": f"{bag_dir}: unreadable HS message ({exc})"}
+    commands, measurements = (len(stamps[t].intersection(wanted)) for t in stamps)
+    out: dict[str, object] = {"bag_commands": commands, "bag_measurements": measurements,
+                              "bag_complete": not note and min(commands, measurements) >= steps}
     if not out["bag_complete"]:
-        out["bag_note"] = (f"recorder lost samples: {out['bag_commands']} commands and "
-                           f"{out['bag_measurements']} measurements recorded for {steps} steps")
+        lost = "recorder lost samples: " if min(commands, measurements) < steps else ""
+        out["bag_note"] = (f"{note}{lost}{commands} commands and {measurements} measurements "
+                           f"recorded for {steps} steps")
     return out

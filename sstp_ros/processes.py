@@ -66,9 +66,19 @@ class NodeProcess:
 def start_node(spec: NodeSpec, log_dir: Path) -> NodeProcess:
     """Start one node in its own process group and wait for its readiness line.
 
+    Raises NodeStartError (after stopping the process) if it exits or stays silent past
+    ``spec.ready_timeout``.
+    """
+    proc = spawn_node(spec, log_dir)
+    wait_ready(proc, spec)
+    return proc
+
+
+def spawn_node(spec: NodeSpec, log_dir: Path) -> NodeProcess:
+    """Start one node in its own process group, without waiting for it.
+
     Output goes to a file rather than a pipe so that a chatty node can never block on a full
-    pipe, and the log survives for diagnosis. Raises NodeStartError (after stopping the
-    process) if it exits or stays silent past ``spec.ready_timeout``.
+    pipe, and the log survives for diagnosis.
     """
     log_path = Path(log_dir) / f"{spec.name}.log"
     log_file = open(log_path, "wb")  # noqa: SIM115 - owned by NodeProcess, closed in stop
@@ -82,22 +92,27 @@ def start_node(spec: NodeSpec, log_dir: Path) -> NodeProcess:
         stderr=subprocess.STDOUT,
         start_new_session=True,
     )
-    proc = NodeProcess(spec.name, popen, log_path, log_file)
+    return NodeProcess(spec.name, popen, log_path, log_file)
+
+
+def wait_ready(proc: NodeProcess, spec: NodeSpec, started: float | None = None) -> None:
+    """Wait for a spawned node's readiness line (``ready_timeout`` from `started`, a
+    monotonic instant, default now); NodeStartError, the process stopped, if it exits first
+    or stays silent."""
     token = ready_line(spec.ready_name or spec.name)
-    deadline = time.monotonic() + spec.ready_timeout
+    deadline = (time.monotonic() if started is None else started) + spec.ready_timeout
     while True:
         if token in proc.log():
-            return proc
+            return
         if not proc.alive():
             stop_node(proc)
             raise NodeStartError(
-                f"node {spec.name!r} exited with {popen.returncode} before ready:\n{proc.log()}"
-            )
+                f"node {spec.name!r} exited with {proc.popen.returncode} before ready:\n"
+                f"{proc.log()}")
         if time.monotonic() > deadline:
             stop_node(proc)
             raise NodeStartError(
-                f"node {spec.name!r} not ready after {spec.ready_timeout} s:\n{proc.log()}"
-            )
+                f"node {spec.name!r} not ready after {spec.ready_timeout} s:\n{proc.log()}")
         time.sleep(0.02)
 
 
@@ -155,19 +170,23 @@ def running_nodes(
 ) -> Iterator[dict[str, NodeProcess]]:
     """Run nodes for the duration of a ``with`` block; they are stopped however it exits.
 
-    Nodes start in order, each waited on before the next; the PID file is rewritten after
-    each start (so a crash mid-start still leaves every started PID on disk) and removed once
-    all are stopped (in reverse order).
+    Nodes start together (each boot is mostly its interpreter's imports: started one after
+    the other they added up to seconds) and are then waited on, in order; the PID file is
+    written once all are spawned (so a crash mid-start still leaves every PID on disk) and
+    removed once all are stopped (in reverse order).
     """
     procs: dict[str, NodeProcess] = {}
     with contextlib.ExitStack() as stack:
         if log_dir is None:
             log_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="sstp-")))
         try:
+            started = time.monotonic()
             for spec in specs:
-                procs[spec.name] = start_node(spec, log_dir)
-                if pid_file is not None:
-                    write_pid_file(pid_file, procs)
+                procs[spec.name] = spawn_node(spec, log_dir)
+            if pid_file is not None:
+                write_pid_file(pid_file, procs)
+            for spec in specs:
+                wait_ready(procs[spec.name], spec, started)
             yield procs
         finally:
             for proc in reversed(list(procs.values())):

@@ -167,24 +167,42 @@ def test_bad_input_names_the_key_and_starts_nothing(tmp_path):
 
 
 def test_a_bag_that_lost_samples_says_so(tmp_path):
+    """Counts come from the stamps: two repeated measurements (which metadata.yaml counts)
+    do not make up for the two lost ones, nor does a stray stamp beyond the test."""
+    import struct
+
     from sstp_ros import bag
     from sstp_ros import contract as c
     from sstp_ros.hs_test import recorded_streams
 
-    whole, short = tmp_path / "whole", tmp_path / "short"
-    for bag_dir, n_measurements in ((whole, 5), (short, 3)):
-        with bag.BagWriter(bag_dir) as out:
-            out.add_topic(c.COMMAND_TOPIC, "sensor_msgs/msg/JointState")
-            out.add_topic(c.MEASUREMENT_TOPIC, "sensor_msgs/msg/JointState")
-            for k in range(5):
-                out.write(c.COMMAND_TOPIC, b"\0" * 8, k + 1)
-            for k in range(n_measurements):
-                out.write(c.MEASUREMENT_TOPIC, b"\0" * 8, k + 1)
-    assert recorded_streams(whole, 5) == {"bag_commands": 5, "bag_measurements": 5,
-                                          "bag_complete": True}
-    lost = recorded_streams(short, 5)
+    dt_ns = 1_000_000
+
+    def stamped(k: int) -> bytes:  # CDR little endian, then header.stamp (sec, nanosec)
+        return b"\0\1\0\0" + struct.pack("<iI", *divmod(k * dt_ns, c.NS_PER_S))
+
+    def write(bag_dir: Path, measured: list[int], close: bool = True) -> None:
+        out = bag.BagWriter(bag_dir)
+        out.add_topic(c.COMMAND_TOPIC, "sensor_msgs/msg/JointState")
+        out.add_topic(c.MEASUREMENT_TOPIC, "sensor_msgs/msg/JointState")
+        for k in range(1, 6):
+            out.write(c.COMMAND_TOPIC, stamped(k), k)
+        for k in measured:
+            out.write(c.MEASUREMENT_TOPIC, stamped(k), k)
+        out.close() if close else out.flush()
+
+    whole, short, unclosed = tmp_path / "whole", tmp_path / "short", tmp_path / "unclosed"
+    write(whole, [1, 2, 3, 4, 5])
+    write(short, [1, 2, 2, 3, 3, 9])
+    write(unclosed, [1, 2, 3, 4, 5], close=False)
+    assert bag.load_metadata(short)["message_count"] == 11  # what the old count trusted
+    assert recorded_streams(whole, 5, dt_ns) == {"bag_commands": 5, "bag_measurements": 5,
+                                                 "bag_complete": True}
+    lost = recorded_streams(short, 5, dt_ns)
     assert not lost["bag_complete"]
     assert lost["bag_note"] == ("recorder lost samples: 5 commands and 3 measurements recorded "
                                 "for 5 steps")
-    missing = recorded_streams(tmp_path / "never_closed", 5)
+    died = recorded_streams(unclosed, 5, dt_ns)
+    assert not died["bag_complete"] and "not closed" in died["bag_note"]
+    assert (died["bag_commands"], died["bag_measurements"]) == (5, 5)
+    missing = recorded_streams(tmp_path / "never_closed", 5, dt_ns)
     assert not missing["bag_complete"] and "never_closed" in missing["bag_note"]

@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -23,6 +24,8 @@ from sstp_ros.live_viewer import HeadlessViewer
 from sstp_ros.processes import pid_alive
 
 HS_TOPICS = (c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC)
+#: what a viewer opened mid-campaign must get at once (re-sent by the live view)
+LATCHED = (c.CAMPAIGN_TOPIC, c.SURROGATE_TOPIC_PREFIX + "energy", c.DIAGNOSTICS_TOPIC)
 
 
 def free_port() -> int:
@@ -114,16 +117,37 @@ def test_campaign_view_one_surrogate_image_per_refit_live_and_in_the_bags(ros_en
     argv = [sys.executable, "-m", "sstp_ros.cli", "campaign", "--config",
             str(tmp_path / "campaign.yaml"), "--out", str(out), "--mc-cache",
             str(tmp_path / "cache"), "--json", "--live", str(port)]
+    n_init, late = 4, None
+    proc = subprocess.Popen(argv, env=ros_env_vars, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     try:
-        proc = subprocess.run(argv, env=ros_env_vars, capture_output=True, text=True,
-                              timeout=220)
+        # mid-campaign, once the surrogates exist: a viewer opened now sees the state at once
+        viewer.wait(lambda v: len(v.messages.get(c.SURROGATE_TOPIC_PREFIX + "energy", ())),
+                    200, "the first surrogate image")
+        seen = len(viewer.messages[c.CAMPAIGN_TOPIC])
+        late_from = time.time_ns()
+        late = HeadlessViewer(f"ws://127.0.0.1:{port}",
+                              lambda t: t.startswith("/sstp/") or t == c.DIAGNOSTICS_TOPIC).start()
+        late.wait(lambda v: all(v.messages.get(t) for t in LATCHED), 20, "the latched topics")
+        stdout, stderr = proc.communicate(timeout=220)
     finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
         viewer.stop()
-    assert proc.returncode == 0, proc.stderr
-    assert f"live view on ws://127.0.0.1:{port}" in proc.stderr
+        if late is not None:
+            late.stop()
+    assert proc.returncode == 0, stderr
+    assert f"live view on ws://127.0.0.1:{port}" in stderr
     assert viewer.error is None, viewer.error
-    n_tests, n_init = json.loads(proc.stdout.splitlines()[-1])["n_tests"], 4
+    n_tests = json.loads(stdout.splitlines()[-1])["n_tests"]
     assert n_tests == 6
+    for topic in LATCHED:  # the late viewer's first message was sent before it connected
+        log_time, _ = late.messages[topic][0]
+        assert log_time < late_from, topic
+    first_state = json.loads(_string(late.messages[c.CAMPAIGN_TOPIC][0][1]))
+    assert first_state["n_tests"] >= json.loads(_string(
+        viewer.messages[c.CAMPAIGN_TOPIC][seen - 1][1]))["n_tests"]
 
     record = json.loads((out / "campaign.json").read_text())
     tests = record["tests"]
@@ -132,9 +156,9 @@ def test_campaign_view_one_surrogate_image_per_refit_live_and_in_the_bags(ros_en
     states = [json.loads(_string(p)) for _t, p in viewer.messages[c.CAMPAIGN_TOPIC]]
     expected = [t["id"] for t, k in zip(tests, attempts, strict=True) for _ in range(k)]
     got = [s["n_tests"] for s in states]
-    # test 0's state goes out as /sstp/campaign first appears: the viewer may subscribe to the
-    # new channel just after it (seen on an idle machine); every later state must arrive
-    assert got in (expected + [n_tests], expected[1:] + [n_tests]), got
+    # test 0's state may go out before the viewer subscribes to the new channel: it is sent
+    # again on subscribing; and the late viewer's subscriptions sent this one no copy
+    assert got == expected + [n_tests], got
     assert all(("stopping_quantity" in s) == (s["n_tests"] >= n_init) for s in states)
     assert states[-1]["stop"] == "budget" and states[-1]["next"] is None
     for name in ("peak_du", "peak_r", "energy"):

@@ -256,7 +256,7 @@ class DDSTestRunner:
         try:
             if not result.get("ok"):
                 raise HSTestError(f"test {test_id}: {result.get('reason')}")
-            counts = recorded_streams(bag_dir, result["steps"])
+            counts = recorded_streams(bag_dir, result["steps"], self.dt_ns)
             if not counts["bag_complete"]:
                 raise IncompleteRecord(f"test {test_id}: incomplete bag: {counts['bag_note']}", {
                     **{k: result[k] for k in RESPONSE_NAMES}, **counts,
