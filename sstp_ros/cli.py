@@ -192,7 +192,8 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False, extra: dict | None =
         out.update(_test_settings(cfg, opts.vp, opts.tp, "hs"), test_id=result.get("test_id"),
                    time_scale=opts.time_scale, ideal=opts.ideal)
         keys += ("startup_s", "specimen", "step", "abort_monotonic_s", "unanswered_s",
-                 "silence_s", "live", *record_keys,
+                 "silence_s", "result_monotonic_s", "ps_status", "node_exits", "live",
+                 *record_keys,
                  "compensation", "J1_delay_ms", "J2_rms_pct", "J3_peak_pct")
     keys += ("startup_s",) if bench else ()
     keys += ("rt_cpu", "rt_fifo_priority", "rt_main_thread_priority", "rt_cpu_latency_us",

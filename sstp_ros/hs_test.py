@@ -300,10 +300,14 @@ class LabClient:
         """Spin until the NS writes its result; fail early if a node process died.
 
         A dead PS gets the NS a grace period: the NS's own watchdog reason (and its detection
-        time) is the better report, the exit code is added to it.
+        time) is the better report, the exit code is added to it. A dead recorder or live
+        view does not stop the test (the NS does not wait on them in real time; in lock-step
+        it stops waiting for the recorder after ``recorder_timeout``): it is reported in
+        ``node_exits``, and the bag check says what the bag holds.
         """
         deadline = time.monotonic() + limit
         ps_exit = ""
+        exits: dict[str, str] = {}
         while not path.exists():
             ns = procs["ns"]
             if not ns.alive():
@@ -313,13 +317,27 @@ class LabClient:
             if ps is not None and not ps.alive() and not ps_exit:
                 ps_exit = f"ps process exited ({ps.popen.returncode})"
                 deadline = min(deadline, time.monotonic() + 2.0)
+            for name in ("recorder", "live"):
+                proc = procs.get(name)
+                if proc is not None and not proc.alive() and name not in exits:
+                    exits[name] = (f"{name} process exited ({proc.popen.returncode}) mid-test "
+                                   f"at {time.monotonic():.3f} s (monotonic); the test went on")
+                    print(f"{self.log_prefix}: {exits[name]}", file=sys.stderr, flush=True)
             if time.monotonic() > deadline:
                 raise HSTestError(ps_exit or f"no result from the NS after {limit:.0f} s")
-            self.executor.spin_once(timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=0.02)
         result = json.loads(path.read_text())
+        result["result_monotonic_s"] = time.monotonic()  # the test ended, as seen here
         if ps_exit and not result["ok"]:
             result["reason"] = f"{result['reason']} ({ps_exit})"
+        if exits:
+            result["node_exits"] = exits
         return result
+
+    def ps_status(self) -> dict[str, str]:
+        """The PS's last /diagnostics status (its own side of the test's end: state, applied,
+        last stamp, reason), as this client last received it."""
+        return dict(self.statuses.get(c.PS_STATUS_NAME, {}))
 
 
 class PSServoFigures:
@@ -409,12 +427,14 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             except HSTestError as exc:
                 result = {"ok": False, "reason": str(exc)}
             finally:
-                if "ps" not in procs or procs["ps"].alive():  # a dead PS: no 2 s wait on it
+                ps_alive = "ps" not in procs or procs["ps"].alive()
+                if ps_alive:  # a dead PS: no 2 s wait on it
                     client.deactivate_ps()
-                if opts.time_scale > 0:  # the deactivation's report has the final servo figures
+                if opts.time_scale > 0 and ps_alive:  # its deactivation report: servo totals
                     client.drain(0.2)
-                    result.update(servo.values)
-                if opts.record:
+                result.update(servo.values)
+                result["ps_status"] = client.ps_status()
+                if opts.record and procs["recorder"].alive():  # dead: in node_exits
                     client.finish_recording(result, test_id, c.dt_to_ns(cfg.simulation.dt),
                                             since_ns)
                 client.close()

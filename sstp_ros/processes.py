@@ -122,7 +122,8 @@ def _signal_group(pid: int, sig: int) -> None:
 
 
 def stop_node(proc: NodeProcess, *, grace: float = 5.0) -> int | None:
-    """Stop a node: SIGINT (clean shutdown), then SIGTERM, then SIGKILL, each to its group.
+    """Stop a node: SIGINT (clean shutdown), then SIGTERM, then SIGKILL, each to its group
+    (each followed by SIGCONT, so a node stopped by SIGSTOP shuts down cleanly too).
 
     Each step waits up to ``grace`` seconds. Returns the exit code (None only if even SIGKILL
     did not reap it, which would mean an uninterruptible process).
@@ -131,6 +132,7 @@ def stop_node(proc: NodeProcess, *, grace: float = 5.0) -> int | None:
         if proc.popen.poll() is not None:
             break
         _signal_group(proc.pid, sig)
+        _signal_group(proc.pid, signal.SIGCONT)  # a stopped (frozen) node handles it too
         with contextlib.suppress(subprocess.TimeoutExpired):
             proc.popen.wait(timeout=grace)
     # The leader may be gone while children in its group linger: make sure they die too.

@@ -141,6 +141,12 @@ def test_real_time_short_test_completes(ros_env_vars, tmp_path):
                            "--tp", str(TP), "--time-scale", "1", *RELAXED)
     assert rc == 0, err
     assert out["ok"] and out["step"] == out["steps"] == 400
+    # the start-up's parts, in the order they happen, each >= 0, summing to the total
+    phases = out["startup_s"]
+    assert list(phases) == ["launcher", "nodes", "client", "ps_lifecycle", "ns_match",
+                            "first_step", "total"], phases
+    assert min(phases.values()) >= 0
+    assert abs(sum(phases.values()) - 2 * phases["total"]) < 1e-3
     # the NS held the 0 us CPU latency request for the test, or says why it could not
     assert (out.get("rt_cpu_latency_us") == 0
             or "SSTP_RT_CPU_LATENCY_US" in out.get("rt_notes", "")), out
