@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from sstp_ros import errors
+from sstp_ros import errors  # config (pydantic) only where used: not in node processes
 from sstp_ros.arguments import (
     Parser,
     int_at_least,
@@ -17,12 +17,6 @@ from sstp_ros.arguments import (
     positive_float,
     positive_int,
     tcp_port,
-)
-from sstp_ros.config import (
-    ConfigError,
-    check_test_point,
-    format_validation_error,
-    load_experiment,
 )
 
 #: Exit code of a test or campaign that completed (results printed and stored) but whose bag
@@ -40,6 +34,7 @@ def _print(result: dict, as_json: bool) -> None:
 
 
 def cmd_modal(args) -> int:
+    from sstp_ros.config import load_experiment
     from sstp_ros.physics.structure import Structure
 
     s = Structure.from_config(load_experiment(args.config))
@@ -51,6 +46,8 @@ def cmd_modal(args) -> int:
 def _with_simulation(cfg, **update):
     """The config with some simulation settings overridden (None = keep)."""
     from pydantic import ValidationError
+
+    from sstp_ros.config import ConfigError, format_validation_error
 
     update = {k: v for k, v in update.items() if v is not None}
     if not update:
@@ -71,6 +68,7 @@ def _test_settings(cfg, vp, tp, model: str) -> dict:
 
 
 def cmd_simulate(args) -> int:
+    from sstp_ros.config import check_test_point, load_experiment
     from sstp_ros.physics.simulate import simulate
 
     cfg = _with_simulation(load_experiment(args.config), dt=args.dt)
@@ -232,6 +230,7 @@ def _loop_ratios(out: dict, floor: dict) -> dict:
 
 
 def cmd_hs_test(args) -> int:
+    from sstp_ros.config import load_experiment
     from sstp_ros.hs_test import HSTestOptions
 
     cfg = load_experiment(args.config)
@@ -246,6 +245,7 @@ def cmd_hs_test(args) -> int:
 
 
 def cmd_mc_map(args) -> int:
+    from sstp_ros.config import load_experiment
     from sstp_ros.report.figures import mc_map_figure
     from sstp_ros.report.mc_map import compute_mc_map, save_mc_map
 
@@ -261,6 +261,7 @@ def cmd_mc_map(args) -> int:
 
 
 def cmd_figures(args) -> int:
+    from sstp_ros.config import load_experiment
     from sstp_ros.report.figures import figure3_pulses, hysteresis_figure
 
     cfg = load_experiment(args.config)
@@ -276,6 +277,7 @@ def cmd_figures(args) -> int:
 
 def cmd_bench(args) -> int:
     from sstp_ros.benchmarks import bench_mc
+    from sstp_ros.config import load_experiment
 
     if args.what == "mc":
         _print(bench_mc(load_experiment(args.config), args.samples, workers=args.workers),

@@ -328,6 +328,9 @@ class LabClient:
             self.executor.spin_once(timeout_sec=0.02)
         result = json.loads(path.read_text())
         result["result_monotonic_s"] = time.monotonic()  # the test ended, as seen here
+        ps = procs.get("ps")
+        if ps is not None and not ps.alive():  # also when the result came first (a launcher
+            ps_exit = f"ps process exited ({ps.popen.returncode})"  # not scheduled meanwhile)
         if ps_exit and not result["ok"]:
             result["reason"] = f"{result['reason']} ({ps_exit})"
         if exits:

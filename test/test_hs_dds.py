@@ -30,9 +30,6 @@ RUN_LIMIT = 80.0  # s, upper bound for one hs-test subprocess
 #: Tests that are not about the watchdog give it room: a shared, loaded 2-core machine can
 #: stall a node process for more than the default 0.1 s.
 RELAXED = ("--watchdog-timeout", "2.0")
-#: The PS is killed this long after both node PIDs exist: start-up takes ~1 s here and the
-#: lock-step test ~11 s.
-KILL_AFTER_S = 5.0
 
 
 def experiment(tmp_path: Path, **sections: dict) -> Path:
@@ -104,27 +101,48 @@ def test_out_of_stroke_command_from_ns_fails_naming_the_limit(ros_env_vars, tmp_
 
 
 @pytest.mark.ros
-def test_killing_ps_mid_test_aborts_within_watchdog(ros_env_vars, tmp_path):
+def test_killing_ps_mid_test_aborts_within_watchdog(ros_env_vars, tmp_path, rclpy_context):
     """SIGKILL the PS mid-test: the NS aborts within 0.2 s of the kill, naming the lost PS.
 
-    The kill is timed from the PIDs, not from a /diagnostics subscriber in this process: with
-    the data path on an rclpy executor, that observer's mid-test discovery stalled the loop
-    0.1-0.33 s in one run of four (CI included), and the 0.1 s watchdog fired before the
-    kill. (With ``runtime.DataPath`` the observer version passed 8 runs of 8.)
+    The kill waits for the NS's own "running" status on /diagnostics (the PID file is written
+    as the nodes are spawned, before they are up). With the data path on an rclpy executor,
+    such an observer's mid-test discovery once stalled the loop past the 0.1 s watchdog;
+    with ``runtime.DataPath`` it does not (8 runs of 8).
     """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from sstp_ros import contract as c
+    from sstp_ros.nodes.ns_node import STATUS_NAME
+
+    node = rclpy.create_node("kill_observer", context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    running: list[int] = []
+    node.create_subscription(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, lambda m: running.extend(
+        int(c.diagnostic_values(st)["step"]) for st in m.status
+        if st.name == STATUS_NAME and c.diagnostic_values(st)["state"] == "running"),
+        c.DIAGNOSTICS_QOS)
     killed_at: list[float] = []
 
     def kill_ps_mid_test(pids: dict[str, int]) -> None:
-        time.sleep(KILL_AFTER_S)
+        deadline = time.monotonic() + RUN_LIMIT
+        while not running or running[-1] < 300:
+            assert time.monotonic() < deadline, "the test never ran"
+            executor.spin_once(timeout_sec=0.02)
         killed_at.append(time.monotonic())
         os.kill(pids["ps"], signal.SIGKILL)
 
     # 60 s of record (60000 lock-step steps): still running at the kill, however fast the
     # loop (20 s was over before 5 s once lock-step ran pinned, ~4500 steps/s)
     config = experiment(tmp_path, simulation={"duration": 60.0})
-    rc, out, err = hs_test(ros_env_vars, tmp_path, "--config", str(config), "--vp", str(VP),
-                           "--tp", str(TP), "--watchdog-timeout", "0.1",
-                           while_running=kill_ps_mid_test)
+    try:
+        rc, out, err = hs_test(ros_env_vars, tmp_path, "--config", str(config), "--vp",
+                               str(VP), "--tp", str(TP), "--watchdog-timeout", "0.1",
+                               while_running=kill_ps_mid_test)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
     assert rc == 1
     assert not out["ok"] and "PS lost" in out["reason"], out["reason"]
     assert "ps process exited" in out["reason"] and "PS lost" in err

@@ -17,7 +17,9 @@ never delays a take. A deep KEEP_LAST reader queue (``--depth``, default 1000 = 
 
 ``--sync`` (what the launchers use) publishes on /hs/recorded how far the bag holds the
 current test (:class:`SyncProgress`), so that a lock-step NS never outruns the recorder and
-a launcher closes a bag only once it holds the last step (docs/recording.md).
+a launcher closes a bag only once it holds the last step (docs/recording.md), and on
+/diagnostics the writers its readers matched (:class:`MatchedReaders`: a test starts once
+both HS streams are matched).
 
 SIGINT/SIGTERM close the bag cleanly (summary, metadata.yaml); after SIGKILL the file is
 readable up to its last complete chunk (``sstp_ros.bag.reindex`` completes it).
@@ -358,10 +360,11 @@ class Recorder(Node):
                 c.RECORDED_TYPE, c.RECORDED_TOPIC, c.RECORDED_QOS))
             self.create_timer(SYNC_PERIOD, self.sync.publish_if_changed)
         self.matched = MatchedReaders(self._subs)
-        self._diag = self.create_publisher(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC,
-                                           c.DIAGNOSTICS_QOS)
-        self.create_timer(MATCH_CHECK_PERIOD, self._report_matches)
-        self.create_timer(STATUS_PERIOD, self._report)  # for a monitor that came later
+        if sync:  # what launchers wait for (a plain ``sstp record`` publishes nothing)
+            self._diag = self.create_publisher(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC,
+                                               c.DIAGNOSTICS_QOS)
+            self.create_timer(MATCH_CHECK_PERIOD, self._report_matches)
+            self.create_timer(STATUS_PERIOD, self._report)  # for a monitor that came later
         self.discover()
         self._timer = self.create_timer(discovery_period, self.discover)
         # per-test bags: set ``next_bag`` then call ``~/split`` ("" = record nothing)

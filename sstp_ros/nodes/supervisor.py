@@ -211,6 +211,8 @@ class DDSTestRunner:
         self.dt_ns = dt_ns
         self.limit = 60.0 + 0.01 * n_steps * (1 + time_scale)
         self.view: CampaignView | None = None  # set once the campaign exists
+        #: CLOCK_MONOTONIC of the first step of this process's first test (start-up's end)
+        self.first_step_monotonic_s: float | None = None
         self._tmp = Path(tempfile.mkdtemp(prefix="sstp-supervisor-"))
 
     def __call__(self, test_id: int, vp: float, tp: float, seed: int) -> dict:
@@ -242,6 +244,8 @@ class DDSTestRunner:
             since_ns = time.time_ns()
             client.start_ns()
             result = self._wait(result_file)
+            self.first_step_monotonic_s = (self.first_step_monotonic_s
+                                           or result.get("first_step_monotonic_s"))
         finally:
             client.deactivate_ps()
             if self.ps_paced:  # the deactivation's report has the test's servo totals
@@ -352,6 +356,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = write_campaign_report(campaign, cached_mc_map(ecfg, ccfg.report.mc_grid,
                                                                 args.mc_cache))
         summary["ok"] = True
+        summary["first_step_monotonic_s"] = runner.first_step_monotonic_s
         client.publish_status({"state": "done", "n_tests": summary["n_tests"]}, message="done")
     except HSTestError as exc:
         summary = {"ok": False, "reason": str(exc)}
