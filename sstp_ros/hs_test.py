@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -29,6 +30,7 @@ from sstp_ros.startup import StartupPhases
 
 CALL_TIMEOUT = 15.0  # s, any single service call (discovery on a loaded 2-core machine)
 DRAIN_S = 0.3  # s: what a failed test gives the recorder to take the last samples
+PS_REAP_S = 0.5  # s: how long a PS the NS lost may take to be reaped, if it was killed
 BAG_WAIT_S = 10.0  # s: longest wait for a syncing recorder to report a test's last step
 #: s: how long an optional PS service (``reset_specimen``) may take to show up once the PS's
 #: lifecycle services answer (they are discovered together; this only bounds the wait)
@@ -329,8 +331,13 @@ class LabClient:
         result = json.loads(path.read_text())
         result["result_monotonic_s"] = time.monotonic()  # the test ended, as seen here
         ps = procs.get("ps")
-        if ps is not None and not ps.alive():  # also when the result came first (a launcher
-            ps_exit = f"ps process exited ({ps.popen.returncode})"  # not scheduled meanwhile)
+        if ps is not None and not result["ok"] and "PS lost" in result["reason"]:
+            # a killed process takes a moment to be reaped (its teardown competes for the
+            # CPU): known dead, it is not asked to deactivate (a 2 s wait for nothing)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                ps.popen.wait(timeout=PS_REAP_S)
+        if ps is not None and not ps.alive():  # also when the result came first
+            ps_exit = f"ps process exited ({ps.popen.returncode})"
         if ps_exit and not result["ok"]:
             result["reason"] = f"{result['reason']} ({ps_exit})"
         if exits:

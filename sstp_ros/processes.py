@@ -128,19 +128,31 @@ def stop_node(proc: NodeProcess, *, grace: float = 5.0) -> int | None:
     Each step waits up to ``grace`` seconds. Returns the exit code (None only if even SIGKILL
     did not reap it, which would mean an uninterruptible process).
     """
+    return stop_nodes([proc], grace=grace)[0]
+
+
+def stop_nodes(procs: Sequence[NodeProcess], *, grace: float = 5.0) -> list[int | None]:
+    """:func:`stop_node` for several nodes at once: each signal goes to every node still
+    running before any is waited on, so their shutdowns (a bag to close, an interpreter to
+    tear down: ~1 s each on a loaded machine) overlap instead of adding up."""
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        if proc.popen.poll() is not None:
+        running = [p for p in procs if p.popen.poll() is None]
+        if not running:
             break
-        _signal_group(proc.pid, sig)
-        _signal_group(proc.pid, signal.SIGCONT)  # a stopped (frozen) node handles it too
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.popen.wait(timeout=grace)
-    # The leader may be gone while children in its group linger: make sure they die too.
-    _signal_group(proc.pid, signal.SIGKILL)
-    if proc._log_file is not None:
-        proc._log_file.close()
-        proc._log_file = None
-    return proc.popen.poll()
+        for proc in running:
+            _signal_group(proc.pid, sig)
+            _signal_group(proc.pid, signal.SIGCONT)
+        deadline = time.monotonic() + grace
+        for proc in running:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+    for proc in procs:
+        # The leader may be gone while children in its group linger: make sure they die too.
+        _signal_group(proc.pid, signal.SIGKILL)
+        if proc._log_file is not None:
+            proc._log_file.close()
+            proc._log_file = None
+    return [proc.popen.poll() for proc in procs]
 
 
 def write_pid_file(path: Path, procs: Mapping[str, NodeProcess]) -> None:
@@ -175,7 +187,7 @@ def running_nodes(
     Nodes start together (each boot is mostly its interpreter's imports: started one after
     the other they added up to seconds) and are then waited on, in order; the PID file is
     written once all are spawned (so a crash mid-start still leaves every PID on disk) and
-    removed once all are stopped (in reverse order).
+    removed once all are stopped (together, :func:`stop_nodes`).
     """
     procs: dict[str, NodeProcess] = {}
     with contextlib.ExitStack() as stack:
@@ -191,7 +203,6 @@ def running_nodes(
                 wait_ready(procs[spec.name], spec, started)
             yield procs
         finally:
-            for proc in reversed(list(procs.values())):
-                stop_node(proc, grace=grace)
+            stop_nodes(list(procs.values()), grace=grace)
             if pid_file is not None:
                 Path(pid_file).unlink(missing_ok=True)
