@@ -12,8 +12,9 @@ fault and prints, from the nodes' own reports (CLOCK_MONOTONIC, shared by the pr
 - recorder SIGKILLed (real time and lock-step): whether the test went on, when the launcher
   reported the exit, the NS's recorder note, and what the bag check says.
 
-Beside the watchdog (``--watchdog-timeout``, 0.1 s) and a bare UDP round trip of the same
-run (sstp_ros.udp_floor), with the load average. Figures, never assertions.
+Beside the watchdog (``--watchdog-timeout``, 0.1 s; 2 s in the recorder cases) and a bare
+UDP round trip of the same run (sstp_ros.udp_floor), with the load average. Figures, never
+assertions.
 
     python bench/fault_detection.py [--cases ps-kill-rt,ps-stop-ls,...]
 """
@@ -41,6 +42,7 @@ from sstp_ros.nodes.ns_node import STATUS_NAME  # noqa: E402
 from sstp_ros.udp_floor import measure as udp_floor  # noqa: E402
 
 WATCHDOG = 0.1
+RELAXED_WATCHDOG = 2.0
 #: case -> (victim, signal, time scale)
 CASES = {
     "ps-kill-rt": ("ps", signal.SIGKILL, 1.0), "ps-kill-ls": ("ps", signal.SIGKILL, 0.0),
@@ -59,9 +61,11 @@ def running_step(obs: Observer) -> int:
 def run_case(name: str, env: dict, obs: Observer, tmp: Path) -> str:
     victim, sig, time_scale = CASES[name]
     pid_file, bag = tmp / f"{name}.pids", tmp / f"{name}.bag"
+    # a dead recorder must not stop the test: a watchdog a loaded machine never trips
+    watchdog = RELAXED_WATCHDOG if victim == "recorder" else WATCHDOG
     proc = sstp(env, "hs-test", "--json", "--config", str(experiment(tmp)), "--vp", "0.44",
                 "--tp", "2.2", "--time-scale", repr(time_scale), "--watchdog-timeout",
-                repr(WATCHDOG), "--pid-file", str(pid_file), "--record", str(bag))
+                repr(watchdog), "--pid-file", str(pid_file), "--record", str(bag))
     obs.statuses.clear()
     try:
         pids = wait_pids(pid_file, {"ns", "ps", "recorder"}, proc)
@@ -71,9 +75,10 @@ def run_case(name: str, env: dict, obs: Observer, tmp: Path) -> str:
         held = None
         if victim == "ns":
             # the PS's own NS-lost hold, or the launcher's deactivation (which holds) if first
+            before = len(obs.values(c.PS_STATUS_NAME))  # reports after the kill only
             held = obs.spin_until(lambda: [(time.monotonic(), v) for v in obs.values(
-                c.PS_STATUS_NAME) if "NS lost" in v["_message"] or v["state"] == "inactive"],
-                "the PS's hold")[0]
+                c.PS_STATUS_NAME)[before:] if "NS lost" in v["_message"]
+                or v["state"] == "inactive"], "the PS's hold")[0]
         out, err = proc.communicate(timeout=300)
         exit_s = time.monotonic() - at
     finally:

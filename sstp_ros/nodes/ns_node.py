@@ -66,6 +66,9 @@ from sstp_ros.physics.substructure import NumericalSubstructure
 from sstp_ros.physics.tracking import TrackingRecorder
 
 NS_NODE_NAME = "ns_integrator"
+#: s a held command waits for a silent recorder: below the PS's ``ns_timeout`` (2 s), or a
+#: dead recorder looked like a lost NS to the PS, which held, and the test ended "PS lost"
+RECORDER_TIMEOUT_S = 1.0
 STATUS_NAME = f"{NS_NODE_NAME}: test"
 
 
@@ -218,8 +221,8 @@ class NSNode(Node):
         for name, default in (
             ("config", ""), ("vp", 0.0), ("tp", 0.0), ("test_id", ""), ("time_scale", 0.0),
             ("watchdog_timeout", 0.1), ("match_timeout", 10.0), ("result_file", ""),
-            ("diagnostics_period", 0.5), ("recorder_window", 0), ("recorder_timeout", 5.0),
-            ("ps_paced", False),
+            ("diagnostics_period", 0.5), ("recorder_window", 0),
+            ("recorder_timeout", RECORDER_TIMEOUT_S), ("ps_paced", False),
         ):
             self.declare_parameter(name, default)
         # the HS data path lives on its own small node (no parameter services, one
