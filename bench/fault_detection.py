@@ -53,8 +53,9 @@ CASES = {
 }
 
 
-def running_step(obs: Observer) -> int:
-    steps = [int(v["step"]) for v in obs.values(STATUS_NAME) if v["state"] == "running"]
+def running_step(obs: Observer, test_id: str) -> int:
+    steps = [int(v["step"]) for v in obs.values(STATUS_NAME)
+             if v["state"] == "running" and v["test_id"] == test_id]
     return steps[-1] if steps else 0
 
 
@@ -69,7 +70,8 @@ def run_case(name: str, env: dict, obs: Observer, tmp: Path) -> str:
     obs.statuses.clear()
     try:
         pids = wait_pids(pid_file, {"ns", "ps", "recorder"}, proc)
-        obs.spin_until(lambda: running_step(obs) > 300, "a running test")
+        test_id = f"hs-{proc.pid}"  # the launcher's default: not a late report of the last
+        obs.spin_until(lambda: running_step(obs, test_id) > 300, "a running test")
         at = time.monotonic()
         os.kill(pids[victim], sig)
         held = None

@@ -178,7 +178,7 @@ class _Run:
             "start_monotonic_s": self.t_start_ns * 1e-9,
             "first_step_monotonic_s": self.t_first_step_ns * 1e-9,
         }
-        if self.window_ns:
+        if self.window_ns or self.recorder_note:  # (the note: the window was given up)
             out.update(recorder_window=self.window_ns // self.dt_ns,
                        recorder_waits=self.recorder_waits,
                        recorder_wait_s=self.recorder_wait_ns * 1e-9)
