@@ -220,8 +220,18 @@ def _structure_dof(text: str):
     return "ground" if text == "ground" else int(text)
 
 
-def cmd_site(args) -> int:
+def _lab_options(args, **test):
+    """HSTestOptions from the lab flags (:func:`lab_flags`) plus the test's own fields."""
     from sstp_ros.hs_test import HSTestOptions
+
+    return HSTestOptions(
+        time_scale=args.time_scale, ideal=args.ideal, ps=args.ps,
+        pid_file=Path(args.pid_file) if args.pid_file else None, seed=args.seed,
+        watchdog_timeout=args.watchdog_timeout, record=Path(args.record) if args.record else None,
+        live=args.live, ps_servo=args.ps_servo, lock_step_rate=args.lock_step_rate, **test)
+
+
+def cmd_site(args) -> int:
     from sstp_ros.site.dds import SiteOptions, run_site
 
     cfg = load_experiment(args.config)
@@ -230,12 +240,8 @@ def cmd_site(args) -> int:
     except ValueError:
         raise ValueError(f"--dofs {args.dofs!r}: a comma-separated list of structure DoF "
                          "numbers or 'ground'") from None
-    lab = HSTestOptions(
-        vp=None, tp=None, time_scale=args.time_scale, ideal=args.ideal, ps=args.ps,
-        pid_file=Path(args.pid_file) if args.pid_file else None, seed=args.seed,
-        watchdog_timeout=args.watchdog_timeout, test_id=args.test_id or "",
-        record=Path(args.record) if args.record else None, live=args.live,
-        ps_servo=args.ps_servo, hardware=args.hardware, lock_step_rate=args.lock_step_rate)
+    lab = _lab_options(args, vp=None, tp=None, test_id=args.test_id or "",
+                       hardware=args.hardware)
     result = run_site(cfg, SiteOptions(
         lab=lab, host=args.host, port=args.port, udp=args.udp,
         allow_iterations=args.allow_iterations, dofs=dofs, accept_timeout=args.accept_timeout))
@@ -263,16 +269,9 @@ def _loop_ratios(out: dict, floor: dict) -> dict:
 
 
 def cmd_hs_test(args) -> int:
-    from sstp_ros.hs_test import HSTestOptions
 
     cfg = load_experiment(args.config)
-    opts = HSTestOptions(
-        vp=args.vp, tp=args.tp, time_scale=args.time_scale, ideal=args.ideal, ps=args.ps,
-        pid_file=Path(args.pid_file) if args.pid_file else None, seed=args.seed,
-        watchdog_timeout=args.watchdog_timeout, record=Path(args.record) if args.record else None,
-        live=args.live,
-        ps_servo=args.ps_servo, lock_step_rate=args.lock_step_rate,
-    )
+    opts = _lab_options(args, vp=args.vp, tp=args.tp)
     return _hs_test(cfg, opts, args.json)
 
 
