@@ -15,7 +15,6 @@ from sstp_ros.site import server
 from sstp_ros.site.session import (
     ITERATION_HINT,
     DofMap,
-    LinearBackend,
     Session,
     ps_initial_tangents,
 )
@@ -23,6 +22,18 @@ from sstp_ros.site.wire import Action, WireError
 
 CONFIG = "config/structure_2dof.yaml"
 STEPS = 200
+
+
+class LinearBackend:
+    """Ideal actuators on linear springs: force = k * du (a test backend; over DDS the PS
+    node's ``loopback`` device plays this part)."""
+
+    def __init__(self, k_act: np.ndarray) -> None:
+        self.k = np.asarray(k_act, dtype=float)
+
+    def impose(self, du: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        du = np.array(du, dtype=float)
+        return du, self.k * du
 
 
 def two_dof_session(allow_iterations: bool = False) -> Session:

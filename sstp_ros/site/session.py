@@ -8,8 +8,8 @@ The *backend* is whatever imposes the displacements (the only interface a site n
             measured (displacements [m], forces [N]), each (m,). Raise BackendError(reason)
             when it cannot (the PS tripped or was lost): the test ends with that reason.'''
 
-Shipped: :class:`LinearBackend` (an ideal actuator on linear springs: the loopback), the DDS
-PS (``sstp_ros.site.dds``); a numerical specimen model is another.
+Shipped: the DDS PS (``sstp_ros.site.dds``, whose ``loopback`` device is an ideal linear
+spring) and the specimen's numerical model (``sstp_ros.site.specimen``).
 
 The trial policy. With an explicit integrator OpenSees sends setTrialResponse twice per step:
 the second carries the step's new displacement (then commitState), the first of the next step
@@ -98,17 +98,6 @@ class DofMap:
 def ps_initial_tangents(cfg: ExperimentConfig) -> np.ndarray:
     """The experiment's PS initial tangent per actuator [N/m] (what the element reports)."""
     return np.array([initial_tangent(e.hs_model) for e in cfg.specimen])
-
-
-class LinearBackend:
-    """Ideal actuators on linear springs: force = k * du (the PS node's ``loopback``)."""
-
-    def __init__(self, k_act: np.ndarray) -> None:
-        self.k = np.asarray(k_act, dtype=float)
-
-    def impose(self, du: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        du = np.array(du, dtype=float)
-        return du, self.k * du
 
 
 @dataclass
