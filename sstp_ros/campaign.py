@@ -29,6 +29,7 @@ from sstp_ros.config import (
     parse_experiment,
     read_yaml,
 )
+from sstp_ros.errors import InputError
 from sstp_ros.physics.responses import RESPONSE_NAMES
 from sstp_ros.physics.simulate import simulate
 from sstp_ros.protocol import SSTP
@@ -195,6 +196,19 @@ def _decisive(config: dict) -> dict:
     return dumped
 
 
+def check_out_dir(out_dir: Path, resume: bool) -> Path:
+    """The campaign.json of `out_dir`, checked before anything is created: a new campaign
+    never overwrites one, and ``--resume`` of a directory without one (a mistyped path) is
+    refused rather than silently starting a new campaign."""
+    path = Path(out_dir) / "campaign.json"
+    if resume and not path.is_file():
+        raise InputError(f"{out_dir}: no campaign to resume (no campaign.json in it); "
+                         "check --out, or drop --resume to start a new campaign")
+    if not resume and path.exists():
+        raise FileExistsError(f"{path} exists: use --resume or another --out")
+    return path
+
+
 class Campaign:
     """Drives the SSTP over a given HS runner, persisting after every test."""
 
@@ -211,8 +225,8 @@ class Campaign:
     ):
         self.ccfg, self.ecfg = ccfg, ecfg
         self.out_dir = Path(out_dir)
+        self.path = check_out_dir(self.out_dir, resume)
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.path = self.out_dir / "campaign.json"
         self.hs_runner = hs_runner
         self.cs_runner = cs_runner or (lambda _id, point: cs_responses(ecfg, point))
         #: exceptions of the runner that mean "this HS test failed, run it again"
@@ -237,10 +251,8 @@ class Campaign:
         )
         self.tests: list[dict] = []
         self.wall_s = 0.0
-        if resume and self.path.exists():
+        if resume:
             self._restore(json.loads(self.path.read_text()))
-        elif self.path.exists():
-            raise FileExistsError(f"{self.path} exists: use --resume or another --out")
 
     def _restore(self, data: dict) -> None:
         if _decisive(data["config"]) != _decisive(self.ccfg.model_dump(mode="json")):

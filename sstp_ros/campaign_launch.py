@@ -21,7 +21,7 @@ from pathlib import Path
 
 import yaml
 
-from sstp_ros.campaign import load_campaign
+from sstp_ros.campaign import check_out_dir, load_campaign
 from sstp_ros.hs_test import live_spec, node_env, refuse_lock_step_rate, ros_args
 from sstp_ros.nodes.realtime import launcher_env
 from sstp_ros.processes import (
@@ -32,6 +32,7 @@ from sstp_ros.processes import (
     stop_node,
     write_pid_file,
 )
+from sstp_ros.startup import StartupPhases
 
 MAX_PS_RESTARTS = 3
 
@@ -42,6 +43,7 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     """``live``: port of a live view (``sstp live``) started first and stopped with the rest."""
     import json
 
+    phases = StartupPhases()
     ccfg, ecfg = load_campaign(config)  # ConfigError names file and key; nothing started yet
     if time_scale < 0:
         raise ValueError(f"--time-scale = {time_scale} must be >= 0")
@@ -57,9 +59,8 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
         from sstp_ros.physics.servo import servo_settings
 
         servo_settings(ecfg, time_scale)
+    check_out_dir(out, resume)
     out.mkdir(parents=True, exist_ok=True)
-    if (out / "campaign.json").exists() and not resume:
-        raise FileExistsError(f"{out / 'campaign.json'} exists: use --resume or another --out")
     experiment = out / "experiment.yaml"  # the exact experiment every node uses
     experiment.write_text(yaml.safe_dump(ecfg.model_dump(mode="json"), sort_keys=False))
     (out / "summary.json").unlink(missing_ok=True)
@@ -94,7 +95,9 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     ps_spec = next((s for s in specs if s.name == "ps"), None)
     restart_request = out / "restart_ps"
     restart_request.unlink(missing_ok=True)
+    phases.mark("launcher")
     with running_nodes(specs, pid_file=out / "pids.json", log_dir=logs) as procs:
+        phases.mark("nodes")
         sup, seen, dead = procs["supervisor"], 0, set()
         say = progress or (lambda line: None)
         if live is not None:
@@ -138,4 +141,8 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     summary = json.loads(summary_path.read_text())
     summary["campaign_wall_s"] = summary.pop("wall_s", None)  # HS tests + CS + protocol
     summary["wall_s"] = time.perf_counter() - start  # everything, node start-up included
+    first_step = summary.pop("first_step_monotonic_s", None)
+    if first_step:  # the supervisor's start, the CS and protocol, the first test's start-up
+        phases.mark("first_test", first_step)
+        summary["startup_s"] = phases.result()
     return summary

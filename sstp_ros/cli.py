@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from sstp_ros import errors
+from sstp_ros import errors  # config (pydantic) only where used: not in node processes
 from sstp_ros.arguments import (
     Parser,
     int_at_least,
@@ -17,12 +17,6 @@ from sstp_ros.arguments import (
     positive_float,
     positive_int,
     tcp_port,
-)
-from sstp_ros.config import (
-    ConfigError,
-    check_test_point,
-    format_validation_error,
-    load_experiment,
 )
 
 #: Exit code of a test or campaign that completed (results printed and stored) but whose bag
@@ -40,6 +34,7 @@ def _print(result: dict, as_json: bool) -> None:
 
 
 def cmd_modal(args) -> int:
+    from sstp_ros.config import load_experiment
     from sstp_ros.physics.structure import Structure
 
     s = Structure.from_config(load_experiment(args.config))
@@ -51,6 +46,8 @@ def cmd_modal(args) -> int:
 def _with_simulation(cfg, **update):
     """The config with some simulation settings overridden (None = keep)."""
     from pydantic import ValidationError
+
+    from sstp_ros.config import ConfigError, format_validation_error
 
     update = {k: v for k, v in update.items() if v is not None}
     if not update:
@@ -71,6 +68,7 @@ def _test_settings(cfg, vp, tp, model: str) -> dict:
 
 
 def cmd_simulate(args) -> int:
+    from sstp_ros.config import check_test_point, load_experiment
     from sstp_ros.physics.simulate import simulate
 
     cfg = _with_simulation(load_experiment(args.config), dt=args.dt)
@@ -191,10 +189,12 @@ def _hs_test(cfg, opts, as_json: bool, bench: bool = False, extra: dict | None =
         out.update({k: result[k] for k in ("peak_du", "peak_r", "energy") if k in result})
         out.update(_test_settings(cfg, opts.vp, opts.tp, "hs"), test_id=result.get("test_id"),
                    time_scale=opts.time_scale, ideal=opts.ideal)
-        keys += ("specimen", "rate_dependent", "time_base", "step", "abort_monotonic_s",
-                 "unanswered_s", "silence_s", "live",
+        keys += ("startup_s", "specimen", "rate_dependent", "time_base", "step",
+                 "abort_monotonic_s", "unanswered_s", "silence_s", "result_monotonic_s",
+                 "ps_status", "node_exits", "live",
                  *record_keys,
                  "compensation", "J1_delay_ms", "J2_rms_pct", "J3_peak_pct")
+    keys += ("startup_s",) if bench else ()
     keys += ("rt_cpu", "rt_fifo_priority", "rt_main_thread_priority", "rt_cpu_latency_us",
              "rt_notes")
     out.update({k: result[k] for k in keys if k in result})
@@ -232,6 +232,7 @@ def _lab_options(args, **test):
 
 
 def cmd_site(args) -> int:
+    from sstp_ros.config import load_experiment
     from sstp_ros.site.dds import SiteOptions, run_site
 
     cfg = load_experiment(args.config)
@@ -269,6 +270,7 @@ def _loop_ratios(out: dict, floor: dict) -> dict:
 
 
 def cmd_hs_test(args) -> int:
+    from sstp_ros.config import load_experiment
 
     cfg = load_experiment(args.config)
     opts = _lab_options(args, vp=args.vp, tp=args.tp)
@@ -276,6 +278,7 @@ def cmd_hs_test(args) -> int:
 
 
 def cmd_mc_map(args) -> int:
+    from sstp_ros.config import load_experiment
     from sstp_ros.report.figures import mc_map_figure
     from sstp_ros.report.mc_map import compute_mc_map, save_mc_map
 
@@ -291,6 +294,7 @@ def cmd_mc_map(args) -> int:
 
 
 def cmd_figures(args) -> int:
+    from sstp_ros.config import load_experiment
     from sstp_ros.report.figures import figure3_pulses, hysteresis_figure
 
     cfg = load_experiment(args.config)
@@ -306,6 +310,7 @@ def cmd_figures(args) -> int:
 
 def cmd_bench(args) -> int:
     from sstp_ros.benchmarks import bench_mc
+    from sstp_ros.config import load_experiment
 
     if args.what == "mc":
         _print(bench_mc(load_experiment(args.config), args.samples, workers=args.workers,

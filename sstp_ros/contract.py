@@ -165,6 +165,17 @@ def stamp_to_ns(stamp: Time) -> int:
     return stamp.sec * NS_PER_S + stamp.nanosec
 
 
+def check_test_inputs(cfg, vp: float | None, tp: float | None) -> int:
+    """Refuse a test (an ``ExperimentConfig`` and its pulse) before anything moves; return
+    dt in ns. Messages name the bad key. Here rather than in the NS node, so a launcher
+    checks without importing the physics (seconds of CPU before any node could start)."""
+    from sstp_ros.config import check_test_point
+
+    dt_ns = dt_to_ns(cfg.simulation.dt)
+    check_test_point(cfg, vp, tp)
+    return dt_ns
+
+
 def step_stamp(k: int, dt_ns: int) -> Time:
     """Stamp of the command targeting step k (simulated time k * dt)."""
     return stamp_from_ns(k * dt_ns)

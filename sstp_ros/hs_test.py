@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -26,11 +27,12 @@ from sstp_ros import contract as c
 from sstp_ros import ros_env
 from sstp_ros.config import ExperimentConfig
 from sstp_ros.processes import NodeProcess, NodeSpec, running_nodes
+from sstp_ros.startup import StartupPhases
 
 CALL_TIMEOUT = 15.0  # s, any single service call (discovery on a loaded 2-core machine)
 DRAIN_S = 0.3  # s: what a failed test gives the recorder to take the last samples
+PS_REAP_S = 0.5  # s: how long a PS the NS lost may take to be reaped, if it was killed
 BAG_WAIT_S = 10.0  # s: longest wait for a syncing recorder to report a test's last step
-MATCH_S = 1.0  # s: let the recorder's readers match the writers before a test starts
 #: s: how long an optional PS service (``reset_specimen``) may take to show up once the PS's
 #: lifecycle services answer (they are discovered together; this only bounds the wait)
 OPTIONAL_SERVICE_S = 2.0
@@ -65,9 +67,7 @@ class HSTestOptions:
 
 def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
     """Refuse bad input before anything is started (messages name the key)."""
-    from sstp_ros.nodes.ns_node import check_test_inputs
-
-    check_test_inputs(cfg, opts.vp, opts.tp)
+    c.check_test_inputs(cfg, opts.vp, opts.tp)
     check_lab_options(cfg, opts)
 
 
@@ -167,6 +167,9 @@ class LabClient:
         self._recorded: tuple[str, int, int] | None = None  # (test id, stamp, source time)
         self.node.create_subscription(c.RECORDED_TYPE, c.RECORDED_TOPIC, self._on_recorded,
                                       c.RECORDED_QOS)
+        self.statuses: dict[str, dict[str, str]] = {}  # the latest /diagnostics, by name
+        self.node.create_subscription(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, self._on_status,
+                                      c.DIAGNOSTICS_QOS)
 
     def close(self) -> None:
         import rclpy
@@ -254,22 +257,35 @@ class LabClient:
 
     def wait_recorded(self, topics: tuple[str, ...], timeout: float = 30.0,
                       node: str | None = None) -> None:
-        """Block until the recorder (or ``node``, e.g. the live view's data node) subscribes
-        to every topic (their publishers must exist)."""
-        from sstp_ros.nodes.recorder import DATA_NODE_NAME as RECORDER
+        """Block until the recorder (or ``node``, the live view's data node) subscribes to
+        every topic and its readers have matched the writers (their publishers must exist).
 
+        Matching follows discovery by a moment and must be done before a real-time test's
+        SCHED_FIFO nodes take both cores (a recorder starved of them once recorded no command
+        at all): the node reports its matched writers on /diagnostics as they change
+        (``recorder.MatchedReaders``), and that report is what is waited for.
+        """
+        from sstp_ros.nodes import live, recorder
+
+        name, status = ((node, live.STATUS_NAME) if node else
+                        (recorder.DATA_NODE_NAME, recorder.STATUS_NAME))
         deadline = time.monotonic() + timeout
+
+        def matched(topic: str) -> bool:
+            return int(self.statuses.get(status, {}).get(f"matched {topic}", 0)) > 0
+
         for topic in topics:
-            while not any(i.node_name == (node or RECORDER)
-                          for i in self.node.get_subscriptions_info_by_topic(topic)):
+            while not (any(i.node_name == name
+                           for i in self.node.get_subscriptions_info_by_topic(topic))
+                       and matched(topic)):
                 if time.monotonic() > deadline:
-                    raise HSTestError(f"{node or RECORDER} did not subscribe to {topic} in "
-                                      f"{timeout} s")
-                self.drain(0.05)
-        # endpoint matching follows discovery by a moment, and must be done before a real-time
-        # test's SCHED_FIFO nodes take both cores (measured: a recorder starved of them once
-        # recorded no command at all after a 0.3 s wait)
-        self.drain(MATCH_S)
+                    raise HSTestError(f"{name} did not subscribe to {topic} (matched to its "
+                                      f"publishers) in {timeout} s")
+                self.executor.spin_once(timeout_sec=0.02)
+
+    def _on_status(self, msg) -> None:
+        for status in msg.status:
+            self.statuses[status.name] = c.diagnostic_values(status)
 
     def _on_recorded(self, msg, info) -> None:
         self._recorded = (msg.frame_id, c.stamp_to_ns(msg.stamp), info["source_timestamp"])
@@ -310,10 +326,14 @@ class LabClient:
         """Spin until the NS writes its result; fail early if a node process died.
 
         A dead PS gets the NS a grace period: the NS's own watchdog reason (and its detection
-        time) is the better report, the exit code is added to it.
+        time) is the better report, the exit code is added to it. A dead recorder or live
+        view does not stop the test (the NS does not wait on them in real time; in lock-step
+        it stops waiting for the recorder after ``recorder_timeout``): it is reported in
+        ``node_exits``, and the bag check says what the bag holds.
         """
         deadline = time.monotonic() + limit
         ps_exit = ""
+        exits: dict[str, str] = {}
         while not path.exists():
             ns = procs["ns"]
             if not ns.alive():
@@ -323,13 +343,35 @@ class LabClient:
             if ps is not None and not ps.alive() and not ps_exit:
                 ps_exit = f"ps process exited ({ps.popen.returncode})"
                 deadline = min(deadline, time.monotonic() + 2.0)
+            for name in ("recorder", "live"):
+                proc = procs.get(name)
+                if proc is not None and not proc.alive() and name not in exits:
+                    exits[name] = (f"{name} process exited ({proc.popen.returncode}) mid-test "
+                                   f"at {time.monotonic():.3f} s (monotonic); the test went on")
+                    print(f"{self.log_prefix}: {exits[name]}", file=sys.stderr, flush=True)
             if time.monotonic() > deadline:
                 raise HSTestError(ps_exit or f"no result from the NS after {limit:.0f} s")
-            self.executor.spin_once(timeout_sec=0.05)
+            self.executor.spin_once(timeout_sec=0.02)
         result = json.loads(path.read_text())
+        result["result_monotonic_s"] = time.monotonic()  # the test ended, as seen here
+        ps = procs.get("ps")
+        if ps is not None and not result["ok"] and "PS lost" in result["reason"]:
+            # a killed process takes a moment to be reaped (its teardown competes for the
+            # CPU): known dead, it is not asked to deactivate (a 2 s wait for nothing)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                ps.popen.wait(timeout=PS_REAP_S)
+        if ps is not None and not ps.alive():  # also when the result came first
+            ps_exit = f"ps process exited ({ps.popen.returncode})"
         if ps_exit and not result["ok"]:
             result["reason"] = f"{result['reason']} ({ps_exit})"
+        if exits:
+            result["node_exits"] = exits
         return result
+
+    def ps_status(self) -> dict[str, str]:
+        """The PS's last /diagnostics status (its own side of the test's end: state, applied,
+        last stamp, reason), as this client last received it."""
+        return dict(self.statuses.get(c.PS_STATUS_NAME, {}))
 
 
 class PSServoFigures:
@@ -353,6 +395,7 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
     Validates first (ValueError, nothing started). Failures during the run come back as
     ``ok = False`` with the reason and whatever figures the NS reported.
     """
+    phases = StartupPhases()
     check_options(cfg, opts)
     from sstp_ros.nodes.realtime import launcher_env
 
@@ -379,15 +422,23 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
                           {**env, **launcher_env("ns", opts.time_scale)},
                           ready_name="ns_integrator")]
         specimen, result, since_ns = "", {}, 0
+        phases.mark("launcher")
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
+            phases.mark("nodes")
             client = LabClient()
             servo = PSServoFigures(client.node)
+            phases.mark("client")
             try:
                 specimen = client.prepare_ps()
-                wait_lab_listeners(client, opts)
+                phases.mark("ps_lifecycle")
+                wait_lab_listeners(client, opts, phases.mark)
                 since_ns = time.time_ns()
                 client.start_ns()
                 result = client.wait_result(result_file, procs, limit)
+                if result.get("first_step_monotonic_s"):
+                    phases.mark("ns_match", result["start_monotonic_s"])
+                    phases.mark("first_step", result["first_step_monotonic_s"])
+                    result["startup_s"] = phases.result()
             except HSTestError as exc:
                 result = {"ok": False, "reason": str(exc)}
             finally:
@@ -433,14 +484,18 @@ def lab_specs(experiment: Path, opts: HSTestOptions, env: dict[str, str]) -> lis
     return specs
 
 
-def wait_lab_listeners(client: LabClient, opts: HSTestOptions) -> None:
-    """Before a test: the recorder and the live view subscribe to both HS streams."""
+def wait_lab_listeners(client: LabClient, opts: HSTestOptions,
+                       mark: Callable[[str], None] = lambda _phase: None) -> None:
+    """Before a test: the recorder and the live view subscribe to both HS streams (``mark``
+    names the end of each wait: start-up phases)."""
     from sstp_ros.nodes import live
 
     if opts.record:
         client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
+        mark("recorder_match")
     if opts.live is not None:
         client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC), node=live.DATA_NODE_NAME)
+        mark("live_match")
 
 
 def end_test(client: LabClient, servo: PSServoFigures, procs: dict[str, NodeProcess],
@@ -450,12 +505,14 @@ def end_test(client: LabClient, servo: PSServoFigures, procs: dict[str, NodeProc
     in ``result``, the recorder given the last step; then ``release`` (the commander's own
     entities: a reliable writer destroyed earlier loses what the recorder has not yet
     acknowledged) and the client closed."""
-    if "ps" not in procs or procs["ps"].alive():  # a dead PS: no 2 s wait on it
+    ps_alive = "ps" not in procs or procs["ps"].alive()
+    if ps_alive:  # a dead PS: no 2 s wait on it
         client.deactivate_ps()
-    if opts.time_scale > 0:  # the deactivation's report has the final servo figures
+    if opts.time_scale > 0 and ps_alive:  # its deactivation report: the servo totals
         client.drain(0.2)
-        result.update(servo.values)
-    if opts.record:
+    result.update(servo.values)
+    result["ps_status"] = client.ps_status()
+    if opts.record and procs["recorder"].alive():  # a dead one is in node_exits
         client.finish_recording(result, test_id, dt_ns, since_ns)
     if release is not None:
         release()
@@ -475,7 +532,7 @@ def lab_results(cfg: ExperimentConfig, opts: HSTestOptions, specimen: str,
         out.update(rate_dependent=True, time_base=time_base(cfg, opts.time_scale))
     if opts.record:
         out["bag"] = str(opts.record)
-        out.update(recorded_streams(opts.record, steps))
+        out.update(recorded_streams(opts.record, steps, c.dt_to_ns(cfg.simulation.dt)))
     return out
 
 
@@ -493,24 +550,39 @@ def live_spec(port: int, env: dict[str, str]) -> NodeSpec:
                     env)
 
 
-def recorded_streams(bag_dir: Path, steps: int) -> dict[str, object]:
-    """How much of the two HS streams the bag holds, against the ``steps`` the NS closed.
+def recorded_streams(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, object]:
+    """How many of the test's steps 1..`steps` the bag holds on each HS stream, counted from
+    the messages' own stamps (k * dt), not from metadata.yaml's message counts: a repeated or
+    stray message never makes up for a lost one.
 
     The recorder never back-pressures the loop, so one that falls behind by more than its
     queue loses samples; a bag that did says so here rather than passing for a full record.
+    A bag whose recorder died (not closed) is counted up to its last complete chunk, and is
+    never complete.
     """
+    import struct
+
     from sstp_ros import bag
 
+    note = ""
     try:
-        topics = bag.load_metadata(bag_dir)["topics_with_message_count"]
-    except (bag.BagError, OSError, KeyError, TypeError) as exc:
-        return {"bag_complete": False, "bag_note": f"no readable metadata.yaml in {bag_dir} "
-                                                    f"({exc})"}
-    counts = {t["topic_metadata"]["name"]: int(t["message_count"]) for t in topics}
-    out: dict[str, object] = {"bag_commands": counts.get(c.COMMAND_TOPIC, 0),
-                              "bag_measurements": counts.get(c.MEASUREMENT_TOPIC, 0)}
-    out["bag_complete"] = min(out["bag_commands"], out["bag_measurements"]) >= steps
+        bag.check_closed(bag_dir)
+    except bag.UnclosedBagError as exc:
+        note = f"{exc}; "
+    except (bag.BagError, OSError) as exc:
+        return {"bag_complete": False, "bag_note": f"no readable bag ({exc})"}
+    wanted = range(dt_ns, steps * dt_ns + 1, dt_ns)
+    stamps: dict[str, set[int]] = {c.COMMAND_TOPIC: set(), c.MEASUREMENT_TOPIC: set()}
+    try:
+        for m in bag.read_messages(bag_dir, stamps, tolerant=bool(note)):
+            stamps[m.topic].add(c.cdr_stamp_ns(m.data))
+    except (bag.BagError, OSError, struct.error) as exc:
+        return {"bag_complete": False, "bag_note": f"{bag_dir}: unreadable HS message ({exc})"}
+    commands, measurements = (len(stamps[t].intersection(wanted)) for t in stamps)
+    out: dict[str, object] = {"bag_commands": commands, "bag_measurements": measurements,
+                              "bag_complete": not note and min(commands, measurements) >= steps}
     if not out["bag_complete"]:
-        out["bag_note"] = (f"recorder lost samples: {out['bag_commands']} commands and "
-                           f"{out['bag_measurements']} measurements recorded for {steps} steps")
+        lost = "recorder lost samples: " if min(commands, measurements) < steps else ""
+        out["bag_note"] = (f"{note}{lost}{commands} commands and {measurements} measurements "
+                           f"recorded for {steps} steps")
     return out

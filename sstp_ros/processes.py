@@ -64,12 +64,20 @@ class NodeProcess:
 def start_node(spec: NodeSpec, log_dir: Path) -> NodeProcess:
     """Start one node in its own process group and wait for its readiness line.
 
-    Output goes to a file rather than a pipe so that a chatty node can never block on a full
-    pipe, and the log survives for diagnosis. Raises NodeStartError (after stopping the
-    process) if it exits or stays silent past ``spec.ready_timeout``.
+    Raises NodeStartError (after stopping the process) if it exits or stays silent past
+    ``spec.ready_timeout``.
     """
-    from sstp_ros.contract import ready_line  # not at import: this module is ROS-free otherwise
+    proc = spawn_node(spec, log_dir)
+    wait_ready(proc, spec)
+    return proc
 
+
+def spawn_node(spec: NodeSpec, log_dir: Path) -> NodeProcess:
+    """Start one node in its own process group, without waiting for it.
+
+    Output goes to a file rather than a pipe so that a chatty node can never block on a full
+    pipe, and the log survives for diagnosis.
+    """
     log_path = Path(log_dir) / f"{spec.name}.log"
     log_file = open(log_path, "wb")  # noqa: SIM115 - owned by NodeProcess, closed in stop
     env = dict(os.environ if spec.env is None else spec.env)
@@ -82,22 +90,29 @@ def start_node(spec: NodeSpec, log_dir: Path) -> NodeProcess:
         stderr=subprocess.STDOUT,
         start_new_session=True,
     )
-    proc = NodeProcess(spec.name, popen, log_path, log_file)
+    return NodeProcess(spec.name, popen, log_path, log_file)
+
+
+def wait_ready(proc: NodeProcess, spec: NodeSpec, started: float | None = None) -> None:
+    """Wait for a spawned node's readiness line (``ready_timeout`` from `started`, a
+    monotonic instant, default now); NodeStartError, the process stopped, if it exits first
+    or stays silent."""
+    from sstp_ros.contract import ready_line  # not at import: this module is ROS-free otherwise
+
     token = ready_line(spec.ready_name or spec.name)
-    deadline = time.monotonic() + spec.ready_timeout
+    deadline = (time.monotonic() if started is None else started) + spec.ready_timeout
     while True:
         if token in proc.log():
-            return proc
+            return
         if not proc.alive():
             stop_node(proc)
             raise NodeStartError(
-                f"node {spec.name!r} exited with {popen.returncode} before ready:\n{proc.log()}"
-            )
+                f"node {spec.name!r} exited with {proc.popen.returncode} before ready:\n"
+                f"{proc.log()}")
         if time.monotonic() > deadline:
             stop_node(proc)
             raise NodeStartError(
-                f"node {spec.name!r} not ready after {spec.ready_timeout} s:\n{proc.log()}"
-            )
+                f"node {spec.name!r} not ready after {spec.ready_timeout} s:\n{proc.log()}")
         time.sleep(0.02)
 
 
@@ -107,23 +122,37 @@ def _signal_group(pid: int, sig: int) -> None:
 
 
 def stop_node(proc: NodeProcess, *, grace: float = 5.0) -> int | None:
-    """Stop a node: SIGINT (clean shutdown), then SIGTERM, then SIGKILL, each to its group.
+    """Stop a node: SIGINT (clean shutdown), then SIGTERM, then SIGKILL, each to its group
+    (each followed by SIGCONT, so a node stopped by SIGSTOP shuts down cleanly too).
 
     Each step waits up to ``grace`` seconds. Returns the exit code (None only if even SIGKILL
     did not reap it, which would mean an uninterruptible process).
     """
+    return stop_nodes([proc], grace=grace)[0]
+
+
+def stop_nodes(procs: Sequence[NodeProcess], *, grace: float = 5.0) -> list[int | None]:
+    """:func:`stop_node` for several nodes at once: each signal goes to every node still
+    running before any is waited on, so their shutdowns (a bag to close, an interpreter to
+    tear down: ~1 s each on a loaded machine) overlap instead of adding up."""
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-        if proc.popen.poll() is not None:
+        running = [p for p in procs if p.popen.poll() is None]
+        if not running:
             break
-        _signal_group(proc.pid, sig)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.popen.wait(timeout=grace)
-    # The leader may be gone while children in its group linger: make sure they die too.
-    _signal_group(proc.pid, signal.SIGKILL)
-    if proc._log_file is not None:
-        proc._log_file.close()
-        proc._log_file = None
-    return proc.popen.poll()
+        for proc in running:
+            _signal_group(proc.pid, sig)
+            _signal_group(proc.pid, signal.SIGCONT)
+        deadline = time.monotonic() + grace
+        for proc in running:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+    for proc in procs:
+        # The leader may be gone while children in its group linger: make sure they die too.
+        _signal_group(proc.pid, signal.SIGKILL)
+        if proc._log_file is not None:
+            proc._log_file.close()
+            proc._log_file = None
+    return [proc.popen.poll() for proc in procs]
 
 
 def write_pid_file(path: Path, procs: Mapping[str, NodeProcess]) -> None:
@@ -155,22 +184,25 @@ def running_nodes(
 ) -> Iterator[dict[str, NodeProcess]]:
     """Run nodes for the duration of a ``with`` block; they are stopped however it exits.
 
-    Nodes start in order, each waited on before the next; the PID file is rewritten after
-    each start (so a crash mid-start still leaves every started PID on disk) and removed once
-    all are stopped (in reverse order).
+    Nodes start together (each boot is mostly its interpreter's imports: started one after
+    the other they added up to seconds) and are then waited on, in order; the PID file is
+    written once all are spawned (so a crash mid-start still leaves every PID on disk) and
+    removed once all are stopped (together, :func:`stop_nodes`).
     """
     procs: dict[str, NodeProcess] = {}
     with contextlib.ExitStack() as stack:
         if log_dir is None:
             log_dir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="sstp-")))
         try:
+            started = time.monotonic()
             for spec in specs:
-                procs[spec.name] = start_node(spec, log_dir)
-                if pid_file is not None:
-                    write_pid_file(pid_file, procs)
+                procs[spec.name] = spawn_node(spec, log_dir)
+            if pid_file is not None:
+                write_pid_file(pid_file, procs)
+            for spec in specs:
+                wait_ready(procs[spec.name], spec, started)
             yield procs
         finally:
-            for proc in reversed(list(procs.values())):
-                stop_node(proc, grace=grace)
+            stop_nodes(list(procs.values()), grace=grace)
             if pid_file is not None:
                 Path(pid_file).unlink(missing_ok=True)

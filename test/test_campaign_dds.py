@@ -63,6 +63,9 @@ def test_campaign_over_dds_completes_and_reports(finished):
     assert summary["ok"] and summary["n_tests"] == 6
     assert set(summary["maxima"]) == {"peak_du", "peak_r", "energy"}
     assert summary["wall_s"] > 0
+    # from the command to the first step of the first test, in parts, in order
+    assert list(summary["startup_s"]) == ["launcher", "nodes", "first_test", "total"]
+    assert min(summary["startup_s"].values()) >= 0
     assert (out / "summary.md").exists() and (out / "figure5_convergence.png").exists()
     assert stderr.count("test ") >= 6  # a progress line per test
 

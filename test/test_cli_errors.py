@@ -238,6 +238,10 @@ CASES = {
     "campaign:config_missing": (["campaign", "--offline", "--config", "{missing}", "--out",
                                  "{root}/camp"], 2, ["{missing}"]),
     "campaign:live_not_a_port": (["campaign", "--live", "70000"], 2, ["--live", "70000"]),
+    "campaign:resume_empty_dir": (["campaign", "--offline", "--out", "{empty_dir}", "--resume"],
+                                  2, ["{empty_dir}", "no campaign to resume"]),
+    "campaign:resume_mistyped_dir": (["campaign", "--out", "{root}/typo", "--resume"], 2,
+                                     ["{root}/typo", "no campaign to resume"]),
     # the live view: ports, regexes, queue sizes
     "live:port_not_a_port": (["live", "--port", "-1"], 2, ["--port", "'-1'"]),
     "live:bad_regex": (["live", "--exclude", "(["], 2, ["bad regular expression", "(["]),
@@ -267,6 +271,16 @@ def test_bad_input_exits_naming_the_culprit(case, inputs, capsys):
     assert len(err.strip().splitlines()) == 1 and err.startswith("sstp"), err
     for text in texts:
         assert _fill(text, inputs) in err, err
+
+
+def test_refused_resume_creates_nothing(inputs, capsys):
+    """A mistyped --out with --resume is refused before the directory is made."""
+    for offline in (["--offline"], []):
+        rc, _, err = run(["campaign", *offline, "--out", f"{inputs['root']}/typo2", "--resume"],
+                         capsys)
+        assert rc == 2, err
+        assert not (inputs["root"] / "typo2").exists()
+    assert not list(inputs["empty_dir"].iterdir())
 
 
 def test_live_port_in_use_is_refused_before_anything_starts(capsys):

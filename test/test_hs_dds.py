@@ -30,9 +30,6 @@ RUN_LIMIT = 80.0  # s, upper bound for one hs-test subprocess
 #: Tests that are not about the watchdog give it room: a shared, loaded 2-core machine can
 #: stall a node process for more than the default 0.1 s.
 RELAXED = ("--watchdog-timeout", "2.0")
-#: The PS is killed this long after both node PIDs exist: start-up takes ~1 s here and the
-#: lock-step test ~11 s.
-KILL_AFTER_S = 5.0
 
 
 def experiment(tmp_path: Path, **sections: dict) -> Path:
@@ -104,27 +101,48 @@ def test_out_of_stroke_command_from_ns_fails_naming_the_limit(ros_env_vars, tmp_
 
 
 @pytest.mark.ros
-def test_killing_ps_mid_test_aborts_within_watchdog(ros_env_vars, tmp_path):
+def test_killing_ps_mid_test_aborts_within_watchdog(ros_env_vars, tmp_path, rclpy_context):
     """SIGKILL the PS mid-test: the NS aborts within 0.2 s of the kill, naming the lost PS.
 
-    The kill is timed from the PIDs, not from a /diagnostics subscriber in this process: with
-    the data path on an rclpy executor, that observer's mid-test discovery stalled the loop
-    0.1-0.33 s in one run of four (CI included), and the 0.1 s watchdog fired before the
-    kill. (With ``runtime.DataPath`` the observer version passed 8 runs of 8.)
+    The kill waits for the NS's own "running" status on /diagnostics (the PID file is written
+    as the nodes are spawned, before they are up). With the data path on an rclpy executor,
+    such an observer's mid-test discovery once stalled the loop past the 0.1 s watchdog;
+    with ``runtime.DataPath`` it does not (8 runs of 8).
     """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from sstp_ros import contract as c
+    from sstp_ros.nodes.ns_node import STATUS_NAME
+
+    node = rclpy.create_node("kill_observer", context=rclpy_context)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    running: list[int] = []
+    node.create_subscription(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, lambda m: running.extend(
+        int(c.diagnostic_values(st)["step"]) for st in m.status
+        if st.name == STATUS_NAME and c.diagnostic_values(st)["state"] == "running"),
+        c.DIAGNOSTICS_QOS)
     killed_at: list[float] = []
 
     def kill_ps_mid_test(pids: dict[str, int]) -> None:
-        time.sleep(KILL_AFTER_S)
+        deadline = time.monotonic() + RUN_LIMIT
+        while not running or running[-1] < 300:
+            assert time.monotonic() < deadline, "the test never ran"
+            executor.spin_once(timeout_sec=0.02)
         killed_at.append(time.monotonic())
         os.kill(pids["ps"], signal.SIGKILL)
 
     # 60 s of record (60000 lock-step steps): still running at the kill, however fast the
     # loop (20 s was over before 5 s once lock-step ran pinned, ~4500 steps/s)
     config = experiment(tmp_path, simulation={"duration": 60.0})
-    rc, out, err = hs_test(ros_env_vars, tmp_path, "--config", str(config), "--vp", str(VP),
-                           "--tp", str(TP), "--watchdog-timeout", "0.1",
-                           while_running=kill_ps_mid_test)
+    try:
+        rc, out, err = hs_test(ros_env_vars, tmp_path, "--config", str(config), "--vp",
+                               str(VP), "--tp", str(TP), "--watchdog-timeout", "0.1",
+                               while_running=kill_ps_mid_test)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
     assert rc == 1
     assert not out["ok"] and "PS lost" in out["reason"], out["reason"]
     assert "ps process exited" in out["reason"] and "PS lost" in err
@@ -141,6 +159,12 @@ def test_real_time_short_test_completes(ros_env_vars, tmp_path):
                            "--tp", str(TP), "--time-scale", "1", *RELAXED)
     assert rc == 0, err
     assert out["ok"] and out["step"] == out["steps"] == 400
+    # the start-up's parts, in the order they happen, each >= 0, summing to the total
+    phases = out["startup_s"]
+    assert list(phases) == ["launcher", "nodes", "client", "ps_lifecycle", "ns_match",
+                            "first_step", "total"], phases
+    assert min(phases.values()) >= 0
+    assert abs(sum(phases.values()) - 2 * phases["total"]) < 1e-3
     # the NS held the 0 us CPU latency request for the test, or says why it could not
     assert (out.get("rt_cpu_latency_us") == 0
             or "SSTP_RT_CPU_LATENCY_US" in out.get("rt_notes", "")), out
@@ -167,24 +191,42 @@ def test_bad_input_names_the_key_and_starts_nothing(tmp_path):
 
 
 def test_a_bag_that_lost_samples_says_so(tmp_path):
+    """Counts come from the stamps: two repeated measurements (which metadata.yaml counts)
+    do not make up for the two lost ones, nor does a stray stamp beyond the test."""
+    import struct
+
     from sstp_ros import bag
     from sstp_ros import contract as c
     from sstp_ros.hs_test import recorded_streams
 
-    whole, short = tmp_path / "whole", tmp_path / "short"
-    for bag_dir, n_measurements in ((whole, 5), (short, 3)):
-        with bag.BagWriter(bag_dir) as out:
-            out.add_topic(c.COMMAND_TOPIC, "sensor_msgs/msg/JointState")
-            out.add_topic(c.MEASUREMENT_TOPIC, "sensor_msgs/msg/JointState")
-            for k in range(5):
-                out.write(c.COMMAND_TOPIC, b"\0" * 8, k + 1)
-            for k in range(n_measurements):
-                out.write(c.MEASUREMENT_TOPIC, b"\0" * 8, k + 1)
-    assert recorded_streams(whole, 5) == {"bag_commands": 5, "bag_measurements": 5,
-                                          "bag_complete": True}
-    lost = recorded_streams(short, 5)
+    dt_ns = 1_000_000
+
+    def stamped(k: int) -> bytes:  # CDR little endian, then header.stamp (sec, nanosec)
+        return b"\0\1\0\0" + struct.pack("<iI", *divmod(k * dt_ns, c.NS_PER_S))
+
+    def write(bag_dir: Path, measured: list[int], close: bool = True) -> None:
+        out = bag.BagWriter(bag_dir)
+        out.add_topic(c.COMMAND_TOPIC, "sensor_msgs/msg/JointState")
+        out.add_topic(c.MEASUREMENT_TOPIC, "sensor_msgs/msg/JointState")
+        for k in range(1, 6):
+            out.write(c.COMMAND_TOPIC, stamped(k), k)
+        for k in measured:
+            out.write(c.MEASUREMENT_TOPIC, stamped(k), k)
+        out.close() if close else out.flush()
+
+    whole, short, unclosed = tmp_path / "whole", tmp_path / "short", tmp_path / "unclosed"
+    write(whole, [1, 2, 3, 4, 5])
+    write(short, [1, 2, 2, 3, 3, 9])
+    write(unclosed, [1, 2, 3, 4, 5], close=False)
+    assert bag.load_metadata(short)["message_count"] == 11  # what the old count trusted
+    assert recorded_streams(whole, 5, dt_ns) == {"bag_commands": 5, "bag_measurements": 5,
+                                                 "bag_complete": True}
+    lost = recorded_streams(short, 5, dt_ns)
     assert not lost["bag_complete"]
     assert lost["bag_note"] == ("recorder lost samples: 5 commands and 3 measurements recorded "
                                 "for 5 steps")
-    missing = recorded_streams(tmp_path / "never_closed", 5)
+    died = recorded_streams(unclosed, 5, dt_ns)
+    assert not died["bag_complete"] and "not closed" in died["bag_note"]
+    assert (died["bag_commands"], died["bag_measurements"]) == (5, 5)
+    missing = recorded_streams(tmp_path / "never_closed", 5, dt_ns)
     assert not missing["bag_complete"] and "never_closed" in missing["bag_note"]

@@ -11,6 +11,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -23,6 +24,8 @@ from sstp_ros.live_viewer import HeadlessViewer
 from sstp_ros.processes import pid_alive
 
 HS_TOPICS = (c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC)
+#: what a viewer opened mid-campaign must get at once (re-sent by the live view)
+LATCHED = (c.CAMPAIGN_TOPIC, c.SURROGATE_TOPIC_PREFIX + "energy", c.DIAGNOSTICS_TOPIC)
 
 
 def free_port() -> int:
@@ -109,21 +112,46 @@ def test_campaign_view_one_surrogate_image_per_refit_live_and_in_the_bags(ros_en
     camp["report"].update(mc_grid=5, figures=False)
     (tmp_path / "campaign.yaml").write_text(yaml.safe_dump(camp))
     port, out = free_port(), tmp_path / "run"
-    viewer = HeadlessViewer(f"ws://127.0.0.1:{port}",
-                            lambda topic: topic.startswith("/sstp/")).start()
+    # /diagnostics too: the live node's own counts tell a loss over DDS from one to the viewer
+    viewer = HeadlessViewer(f"ws://127.0.0.1:{port}", lambda topic: topic.startswith("/sstp/")
+                            or topic == c.DIAGNOSTICS_TOPIC).start()
     argv = [sys.executable, "-m", "sstp_ros.cli", "campaign", "--config",
             str(tmp_path / "campaign.yaml"), "--out", str(out), "--mc-cache",
             str(tmp_path / "cache"), "--json", "--live", str(port)]
+    n_init, late = 4, None
+    proc = subprocess.Popen(argv, env=ros_env_vars, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     try:
-        proc = subprocess.run(argv, env=ros_env_vars, capture_output=True, text=True,
-                              timeout=220)
+        # mid-campaign, once the surrogates exist: a viewer opened now sees the state at once
+        try:
+            viewer.wait(lambda v: len(v.messages.get(c.SURROGATE_TOPIC_PREFIX + "energy", ())),
+                        200, "the first surrogate image")
+        except TimeoutError as exc:
+            raise AssertionError(f"{exc}; {_bridged(viewer)}") from None
+        seen = len(viewer.messages[c.CAMPAIGN_TOPIC])
+        late_from = time.time_ns()
+        late = HeadlessViewer(f"ws://127.0.0.1:{port}",
+                              lambda t: t.startswith("/sstp/") or t == c.DIAGNOSTICS_TOPIC).start()
+        late.wait(lambda v: all(v.messages.get(t) for t in LATCHED), 20, "the latched topics")
+        stdout, stderr = proc.communicate(timeout=220)
     finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
         viewer.stop()
-    assert proc.returncode == 0, proc.stderr
-    assert f"live view on ws://127.0.0.1:{port}" in proc.stderr
+        if late is not None:
+            late.stop()
+    assert proc.returncode == 0, stderr
+    assert f"live view on ws://127.0.0.1:{port}" in stderr
     assert viewer.error is None, viewer.error
-    n_tests, n_init = json.loads(proc.stdout.splitlines()[-1])["n_tests"], 4
+    n_tests = json.loads(stdout.splitlines()[-1])["n_tests"]
     assert n_tests == 6
+    for topic in LATCHED:  # the late viewer's first message was sent before it connected
+        log_time, _ = late.messages[topic][0]
+        assert log_time < late_from, topic
+    first_state = json.loads(_string(late.messages[c.CAMPAIGN_TOPIC][0][1]))
+    assert first_state["n_tests"] >= json.loads(_string(
+        viewer.messages[c.CAMPAIGN_TOPIC][seen - 1][1]))["n_tests"]
 
     record = json.loads((out / "campaign.json").read_text())
     tests = record["tests"]
@@ -132,9 +160,9 @@ def test_campaign_view_one_surrogate_image_per_refit_live_and_in_the_bags(ros_en
     states = [json.loads(_string(p)) for _t, p in viewer.messages[c.CAMPAIGN_TOPIC]]
     expected = [t["id"] for t, k in zip(tests, attempts, strict=True) for _ in range(k)]
     got = [s["n_tests"] for s in states]
-    # test 0's state goes out as /sstp/campaign first appears: the viewer may subscribe to the
-    # new channel just after it (seen on an idle machine); every later state must arrive
-    assert got in (expected + [n_tests], expected[1:] + [n_tests]), got
+    # test 0's state may go out before the viewer subscribes to the new channel: it is sent
+    # again on subscribing; and the late viewer's subscriptions sent this one no copy
+    assert got == expected + [n_tests], got
     assert all(("stopping_quantity" in s) == (s["n_tests"] >= n_init) for s in states)
     assert states[-1]["stop"] == "budget" and states[-1]["next"] is None
     for name in ("peak_du", "peak_r", "energy"):
@@ -142,7 +170,7 @@ def test_campaign_view_one_surrogate_image_per_refit_live_and_in_the_bags(ros_en
         assert viewer.channels[topic]["schemaName"] == "sensor_msgs/msg/CompressedImage"
         images = [_image(p) for _t, p in viewer.messages[topic]]
         # one per refit: before every test (attempt) after the initial design, and the last
-        assert len(images) == sum(attempts[n_init:]) + 1, name
+        assert len(images) == sum(attempts[n_init:]) + 1, (name, _bridged(viewer))
         assert all(fmt == "png" and data[:8] == b"\x89PNG\r\n\x1a\n" for fmt, data in images)
 
     for t in tests:  # each bag holds the state (and surrogates) that chose its test
@@ -153,6 +181,21 @@ def test_campaign_view_one_surrogate_image_per_refit_live_and_in_the_bags(ros_en
                 assert json.loads(msg.data)["n_tests"] == t["id"]
         assert counts == {c.CAMPAIGN_TOPIC: 1,
                           c.SURROGATE_TOPIC_PREFIX + "peak_du": int(t["id"] >= n_init)}, t["id"]
+
+
+def _bridged(viewer: HeadlessViewer) -> dict[str, str]:
+    """The surrogate counts in the last status of the live node that the viewer got."""
+    from rclpy.serialization import deserialize_message
+
+    from sstp_ros.nodes.live import STATUS_NAME
+
+    values: dict[str, str] = {}
+    for _t, payload in viewer.messages.get(c.DIAGNOSTICS_TOPIC, []):
+        for status in deserialize_message(payload, c.DiagnosticArray).status:
+            if status.name == STATUS_NAME:
+                values = {kv.key: kv.value for kv in status.values
+                          if "surrogate" in kv.key or kv.key in ("viewers", "subscriptions")}
+    return values
 
 
 def _string(payload: bytes) -> str:

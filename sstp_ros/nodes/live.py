@@ -13,7 +13,9 @@ It never back-pressures the HS loop: readers are best effort and KEEP_LAST (a de
 a stall of this process costs it its own oldest samples, never a publisher's time), and a
 thread of their own takes them (:class:`~sstp_ros.nodes.runtime.DataPath`, no executor). Only
 latched topics (every publisher transient-local, e.g. /hs/experiment) are read reliable and
-transient-local, so a late viewer still sees the current experiment.
+transient-local; their last messages (and the last /diagnostics of each node) are sent again
+to each viewer that subscribes (:class:`LatestMessages`), so a late viewer sees the current
+experiment, campaign state and statuses at once.
 
 What is lost is reported on ``/diagnostics`` (status ``live: foxglove bridge``): per topic the
 samples this node never received (gaps in the publishers' sequence numbers, counted on topics
@@ -26,6 +28,7 @@ they dropped). The per-viewer queue (``--backlog``, default 8192 messages) holds
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
 import re
 import sys
@@ -41,7 +44,13 @@ from rclpy.utilities import remove_ros_args
 from sstp_ros import contract as c
 from sstp_ros import msg_definitions
 from sstp_ros.arguments import Parser, positive_float, positive_int, regex, tcp_port
-from sstp_ros.nodes.recorder import TopicDiscovery, TopicFilter, recording_qos
+from sstp_ros.nodes.recorder import (
+    MATCH_CHECK_PERIOD,
+    MatchedReaders,
+    TopicDiscovery,
+    TopicFilter,
+    recording_qos,
+)
 from sstp_ros.nodes.runtime import SWITCH_INTERVAL_S, spin_until_shutdown
 
 NODE_NAME = "live"
@@ -117,16 +126,59 @@ class QueueFullCounter(logging.Handler):
             self.last = text
 
 
-class Viewers:
-    """foxglove-sdk ServerListener: which viewer (client id) subscribed to which topics."""
+class LatestMessages:
+    """The last message of every latched topic (every publisher transient-local: the campaign
+    state, the surrogate images, /hs/experiment) and of every /diagnostics status set, sent
+    again to each viewer as it subscribes: a viewer opened mid-campaign sees the state at once,
+    as a late ROS subscriber of those topics would, not only from the next test.
+
+    Sent to that viewer only (``sink_id``): foxglove-sdk's Python ``Client`` exposes its
+    client id but not its sink id, and allocates both, one of each, as a viewer connects
+    (both counters start at 1; this process opens no other sink), so they are equal; the
+    late-viewer test checks that an early viewer gets no copy. A message is logged and kept
+    under the lock the re-send holds, so one that arrives as a viewer subscribes reaches it
+    (a copy only if it arrives between the SDK's subscribing it and calling ``send``).
+    """
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
+        #: topic -> key (None, or a /diagnostics status set) -> (channel, payload, log time)
+        self._last: dict[str, dict[object, tuple[object, bytes, int]]] = {}
+
+    def log(self, topic: str, channel, data: bytes, log_time: int) -> None:
+        """Send to every viewer subscribed to the channel, and keep for later ones."""
+        key = _status_names(data) if topic == c.DIAGNOSTICS_TOPIC else None
+        with self._lock:
+            channel.log(data, log_time=log_time)
+            self._last.setdefault(topic, {})[key] = (channel, data, log_time)
+
+    def send(self, client_id: int, topic: str) -> None:
+        """The kept messages of `topic`, to the viewer that just subscribed to it."""
+        with self._lock:
+            for channel, data, log_time in self._last.get(topic, {}).values():
+                channel.log(data, log_time=log_time, sink_id=client_id)
+
+
+def _status_names(data: bytes) -> tuple[str, ...]:
+    """The status names of a serialised DiagnosticArray (each node reports its own set)."""
+    from rclpy.serialization import deserialize_message
+
+    return tuple(s.name for s in deserialize_message(data, c.DiagnosticArray).status)
+
+
+class Viewers:
+    """foxglove-sdk ServerListener: which viewer (client id) subscribed to which topics; a
+    new subscription first gets the topic's :class:`LatestMessages`."""
+
+    def __init__(self, latest: LatestMessages) -> None:
+        self._lock = threading.Lock()
         self._subs: dict[int, set[str]] = {}
+        self._latest = latest
 
     def on_subscribe(self, client, channel) -> None:
         with self._lock:
             self._subs.setdefault(client.id, set()).add(channel.topic)
+        self._latest.send(client.id, channel.topic)
 
     def on_unsubscribe(self, client, channel) -> None:
         with self._lock:
@@ -145,17 +197,21 @@ class LiveBridge(Node):
     """Discovers topics (main thread) and bridges their raw messages (its data node's thread)."""
 
     def __init__(self, select: TopicFilter, url: str, queue_full: QueueFullCounter,
-                 viewers: Viewers, *, depth: int = DEFAULT_DEPTH,
+                 viewers: Viewers, latest: LatestMessages, *, depth: int = DEFAULT_DEPTH,
                  discovery_period: float = DEFAULT_DISCOVERY_PERIOD) -> None:
         super().__init__(NODE_NAME)
         self.hs_node = rclpy.create_node(DATA_NODE_NAME, context=self.context)
         self._discovery = TopicDiscovery(self, select)
         self._depth = depth
         self._url, self._queue_full, self._viewers = url, queue_full, viewers
+        self._latest = latest
         self._channels: dict[str, object] = {}
         self._counts: dict[str, TopicCount] = {}
+        self._subs: dict[str, object] = {}
+        self.matched = MatchedReaders(self._subs)
         self._diag = self.create_publisher(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC,
                                            c.DIAGNOSTICS_QOS)
+        self.create_timer(MATCH_CHECK_PERIOD, self._report_matches)
         self.discover()
         self.create_timer(discovery_period, self.discover)
         self.create_timer(DIAGNOSTICS_PERIOD, self.report)
@@ -170,15 +226,22 @@ class LiveBridge(Node):
             channel = foxglove.Channel(t.topic, schema=schema, message_encoding="cdr")
             self._channels[t.topic] = channel
             count = self._counts[t.topic] = TopicCount()
-            self.hs_node.create_subscription(t.msg_class, t.topic, self._callback(channel, count),
-                                             live_qos(t.offered, self._depth), raw=True)
-            self.get_logger().info(f"bridging {t.topic} [{t.msgtype}]")
+            qos = live_qos(t.offered, self._depth)
+            latched = (qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                       or t.topic == c.DIAGNOSTICS_TOPIC)
+            self._subs[t.topic] = self.hs_node.create_subscription(
+                t.msg_class, t.topic,
+                self._callback(channel, count, self._latest if latched else None), qos, raw=True)
+            self.get_logger().info(f"bridging {t.topic} [{t.msgtype}], "
+                                   f"{qos.reliability.name.lower()} {qos.durability.name.lower()}")
         for topic, count in self._counts.items():
             count.single_writer = self.count_publishers(topic) <= 1
 
     @staticmethod
-    def _callback(channel, count: TopicCount) -> Callable[[bytes, dict], None]:
-        log = channel.log
+    def _callback(channel, count: TopicCount,
+                  latest: LatestMessages | None) -> Callable[[bytes, dict], None]:
+        log = (channel.log if latest is None
+               else functools.partial(latest.log, channel.topic(), channel))
 
         def on_message(data: bytes, info: dict) -> None:
             count.count(info.get("publication_sequence_number"))
@@ -194,7 +257,7 @@ class LiveBridge(Node):
             "url": self._url, "topics": len(self._channels), "viewers": viewers,
             "subscriptions": subscriptions,
             "received": sum(n.received for n in self._counts.values()), "lost": lost,
-            "viewer_queue_full_events": self._queue_full.events,
+            "viewer_queue_full_events": self._queue_full.events, **self.matched.values(),
         }
         for topic, n in sorted(self._counts.items()):
             values[f"received {topic}"] = n.received
@@ -206,6 +269,10 @@ class LiveBridge(Node):
             problems.append(f"viewer queue full {self._queue_full.events} times "
                             f"({self._queue_full.last}): oldest messages dropped")
         return (c.WARN if problems else c.OK), "; ".join(problems) or "bridging", values
+
+    def _report_matches(self) -> None:
+        if self.matched.changed():
+            self.report()
 
     def report(self) -> None:
         level, message, values = self.status()
@@ -246,7 +313,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="[%(name)s] %(message)s")
     queue_full = QueueFullCounter()
     logging.getLogger(SDK_QUEUE_LOGGER).addHandler(queue_full)
-    viewers = Viewers()
+    latest = LatestMessages()
+    viewers = Viewers(latest)
     try:
         server = foxglove.start_server(name="sstp_ros", host=args.host, port=args.port,
                                        server_listener=viewers,
@@ -258,7 +326,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     rclpy.init(args=argv)
     try:
-        node = LiveBridge(select, url, queue_full, viewers, depth=args.depth,
+        node = LiveBridge(select, url, queue_full, viewers, latest, depth=args.depth,
                           discovery_period=args.discovery_period)
         spin_until_shutdown(node, NODE_NAME, banner=f"live view on {url} (Foxglove: Open "
                             "connection > Foxglove WebSocket)")

@@ -56,7 +56,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from sstp_ros import contract as c
-from sstp_ros.config import ExperimentConfig, check_test_point, load_experiment
+from sstp_ros.config import ExperimentConfig, load_experiment
 from sstp_ros.nodes import realtime, runtime
 from sstp_ros.physics.compensation import make_compensator
 from sstp_ros.physics.responses import ResponseTracker
@@ -66,14 +66,10 @@ from sstp_ros.physics.substructure import NumericalSubstructure
 from sstp_ros.physics.tracking import TrackingRecorder
 
 NS_NODE_NAME = "ns_integrator"
+#: s a held command waits for a silent recorder: below the PS's ``ns_timeout`` (2 s), or a
+#: dead recorder looked like a lost NS to the PS, which held, and the test ended "PS lost"
+RECORDER_TIMEOUT_S = 1.0
 STATUS_NAME = f"{NS_NODE_NAME}: test"
-
-
-def check_test_inputs(cfg: ExperimentConfig, vp: float | None, tp: float | None) -> int:
-    """Refuse a test before anything moves; return dt in ns. Messages name the bad key."""
-    dt_ns = c.dt_to_ns(cfg.simulation.dt)
-    check_test_point(cfg, vp, tp)
-    return dt_ns
 
 
 def build_substructure(cfg: ExperimentConfig, vp: float | None, tp: float | None):
@@ -101,7 +97,7 @@ class _Run:
         # the PS's servo clock paces the test: send at once, late = a period behind schedule
         self.ps_paced = ps_paced and time_scale > 0
         self.servo: dict[str, object] = {}  # the PS's servo counters, from its /diagnostics
-        self.dt_ns = check_test_inputs(cfg, vp, tp)
+        self.dt_ns = c.check_test_inputs(cfg, vp, tp)
         self.ns = build_substructure(cfg, vp, tp)
         self.ids = [e.name for e in cfg.specimen]
         m = len(self.ids)
@@ -116,6 +112,7 @@ class _Run:
         self.state, self.reason = "running", ""
         self.step = self.late = 0
         self.t_start_ns = self.t_end_ns = 0
+        self.t_first_step_ns = 0  # step 1's measurement in [monotonic ns] (start-up's end)
         self.t0 = 0  # schedule anchor [monotonic ns]
         self.period_ns = round(self.dt_ns * time_scale)
         self.t_send = 0  # when the pending command left
@@ -145,6 +142,7 @@ class _Run:
         self.latency_ns[i] = t_arrival - self.t_send
         if i == 0:  # the real-time clock starts once the PS has warmed up (module doc)
             self.t0 = t_arrival - self.period_ns
+            self.t_first_step_ns = t_arrival
         elif self.period_ns and t_arrival > self.t0 + (i + 1 + self.ps_paced) * self.period_ns:
             self.late += 1
             if self.marker is not None:
@@ -176,8 +174,11 @@ class _Run:
             "late_fraction": self.late / k if k else 0.0,
             "steps_per_s": k / wall if wall > 0 else 0.0, "wall_s": wall,
             "compensation": self.comp.method, "ps_paced": self.ps_paced, **self.servo,
+            # CLOCK_MONOTONIC instants: the launcher's start-up phases (sstp_ros.startup)
+            "start_monotonic_s": self.t_start_ns * 1e-9,
+            "first_step_monotonic_s": self.t_first_step_ns * 1e-9,
         }
-        if self.window_ns:
+        if self.window_ns or self.recorder_note:  # (the note: the window was given up)
             out.update(recorder_window=self.window_ns // self.dt_ns,
                        recorder_waits=self.recorder_waits,
                        recorder_wait_s=self.recorder_wait_ns * 1e-9)
@@ -220,8 +221,8 @@ class NSNode(Node):
         for name, default in (
             ("config", ""), ("vp", 0.0), ("tp", 0.0), ("test_id", ""), ("time_scale", 0.0),
             ("watchdog_timeout", 0.1), ("match_timeout", 10.0), ("result_file", ""),
-            ("diagnostics_period", 0.5), ("recorder_window", 0), ("recorder_timeout", 5.0),
-            ("ps_paced", False),
+            ("diagnostics_period", 0.5), ("recorder_window", 0),
+            ("recorder_timeout", RECORDER_TIMEOUT_S), ("ps_paced", False),
         ):
             self.declare_parameter(name, default)
         # the HS data path lives on its own small node (no parameter services, one

@@ -17,7 +17,9 @@ never delays a take. A deep KEEP_LAST reader queue (``--depth``, default 1000 = 
 
 ``--sync`` (what the launchers use) publishes on /hs/recorded how far the bag holds the
 current test (:class:`SyncProgress`), so that a lock-step NS never outruns the recorder and
-a launcher closes a bag only once it holds the last step (docs/recording.md).
+a launcher closes a bag only once it holds the last step (docs/recording.md), and on
+/diagnostics the writers its readers matched (:class:`MatchedReaders`: a test starts once
+both HS streams are matched).
 
 SIGINT/SIGTERM close the bag cleanly (summary, metadata.yaml); after SIGKILL the file is
 readable up to its last complete chunk (``sstp_ros.bag.reindex`` completes it).
@@ -37,6 +39,7 @@ from datetime import datetime
 from pathlib import Path
 
 import rclpy
+from rclpy.exceptions import NotInitializedException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
@@ -58,6 +61,9 @@ DEFAULT_DISCOVERY_PERIOD = 0.2
 DEFAULT_TAKE_PERIOD = 0.002
 SYNC_EVERY = 64  # HS messages between two /hs/recorded reports (and a 20 ms timer)
 SYNC_PERIOD = 0.02  # s
+STATUS_NAME = NODE_NAME  # its /diagnostics status: the matched writers of every topic
+MATCH_CHECK_PERIOD = 0.02  # s between two looks at the readers' matched writers
+STATUS_PERIOD = 1.0  # s, the status is also reported this often
 
 
 @dataclass(frozen=True)
@@ -261,6 +267,27 @@ class TopicDiscovery:
     def _skip(self, topic: str, reason: str) -> None:
         self._seen.add(topic)
         self._node.get_logger().warning(f"not taking {topic}: {reason}")
+class MatchedReaders:
+    """How many writers each reader of a node has matched (``get_publisher_count``), as
+    ``matched T`` status values. A launcher waits for these before a test starts (the
+    recorder's and the live view's readers must be matched to the HS writers, or the first
+    steps go unrecorded): an event reported as it happens, not a fixed wait."""
+
+    def __init__(self, subs: dict[str, object]) -> None:
+        self._subs = subs
+        self._last: dict[str, int] = {}
+
+    def changed(self) -> bool:
+        now = {topic: sub.get_publisher_count() for topic, sub in list(self._subs.items())}
+        if now == self._last:
+            return False
+        self._last = now
+        return True
+
+    def values(self) -> dict[str, int]:
+        return {f"matched {topic}": n for topic, n in sorted(self._last.items())}
+
+
 class SyncProgress:
     """How far the bag holds the current test, published on /hs/recorded (``--sync``).
 
@@ -332,11 +359,25 @@ class Recorder(Node):
             self.sync = SyncProgress(self.data_node.create_publisher(
                 c.RECORDED_TYPE, c.RECORDED_TOPIC, c.RECORDED_QOS))
             self.create_timer(SYNC_PERIOD, self.sync.publish_if_changed)
+        self.matched = MatchedReaders(self._subs)
+        if sync:  # what launchers wait for (a plain ``sstp record`` publishes nothing)
+            self._diag = self.create_publisher(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC,
+                                               c.DIAGNOSTICS_QOS)
+            self.create_timer(MATCH_CHECK_PERIOD, self._report_matches)
+            self.create_timer(STATUS_PERIOD, self._report)  # for a monitor that came later
         self.discover()
         self._timer = self.create_timer(discovery_period, self.discover)
         # per-test bags: set ``next_bag`` then call ``~/split`` ("" = record nothing)
         self.declare_parameter("next_bag", "")
         self.create_service(Trigger, "~/split", self._on_split)
+
+    def _report_matches(self) -> None:
+        if self.matched.changed():
+            self._report()
+
+    def _report(self) -> None:
+        status = c.diagnostic_status(STATUS_NAME, c.OK, "recording", self.matched.values())
+        self._diag.publish(c.diagnostic_array([status], self.get_clock().now().to_msg()))
 
     def _on_split(self, request: Trigger.Request, response: Trigger.Response):
         """Close the open bag and open ``next_bag``; answers once the old bag is on disk."""
@@ -456,19 +497,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         return bag.BagWriter(path, chunk_size=args.chunk_size, flush_period=args.flush_period)
 
     out = None if args.idle else (args.output or default_bag_dir())
-    sink = BagThread(make_writer(out) if out else None, make_writer)
     sys.setswitchinterval(runtime.SWITCH_INTERVAL_S)  # the writer thread never stalls a take
+    # rclpy's SIGINT/SIGTERM handlers before the bag exists: a launcher stopping the recorder
+    # at any moment after this gets a closed bag (Python's own SIGTERM would kill it unclosed)
     rclpy.init(args=argv)
+    sink = None
     try:
+        sink = BagThread(make_writer(out) if out else None, make_writer)
         node = Recorder(sink, select, depth=args.depth, discovery_period=args.discovery_period,
                         sync=args.sync)
         runtime.spin_until_shutdown(node, NODE_NAME, data_node=node.data_node,
                                     batch_s=args.take_period,
                                     banner=f"recording to {out or '(idle until ~/split)'}")
+    except (KeyboardInterrupt, NotInitializedException):  # a signal before the node was up
+        if rclpy.ok():
+            raise
     finally:
         rclpy.try_shutdown()
-        info = sink.stop()
-        print(f"closed {out or 'recorder'}: {info.get('message_count', 0)} messages", flush=True)
+        if sink is not None:
+            info = sink.stop()
+            print(f"closed {out or 'recorder'}: {info.get('message_count', 0)} messages",
+                  flush=True)
     return 0
 
 

@@ -226,6 +226,8 @@ class DDSTestRunner:
         self.dt_ns = dt_ns
         self.limit = 60.0 + 0.01 * n_steps * (1 + time_scale)
         self.view: CampaignView | None = None  # set once the campaign exists
+        #: CLOCK_MONOTONIC of the first step of this process's first test (start-up's end)
+        self.first_step_monotonic_s: float | None = None
         self._tmp = Path(tempfile.mkdtemp(prefix="sstp-supervisor-"))
 
     def __call__(self, test_id: int, point: dict[str, float], seed: int) -> dict:
@@ -251,6 +253,8 @@ class DDSTestRunner:
         try:
             since_ns = time.time_ns()
             result = self.run_ns(test_id, name, point, result_file)
+            self.first_step_monotonic_s = (self.first_step_monotonic_s
+                                           or result.get("first_step_monotonic_s"))
         finally:
             client.deactivate_ps()
             if self.ps_paced:  # the deactivation's report has the test's servo totals
@@ -265,7 +269,7 @@ class DDSTestRunner:
         try:
             if not result.get("ok"):
                 raise HSTestError(f"test {test_id}: {result.get('reason')}")
-            counts = recorded_streams(bag_dir, result["steps"])
+            counts = recorded_streams(bag_dir, result["steps"], self.dt_ns)
             if not counts["bag_complete"]:
                 raise IncompleteRecord(f"test {test_id}: incomplete bag: {counts['bag_note']}", {
                     **{k: result[k] for k in RESPONSE_NAMES}, **counts,
@@ -442,6 +446,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = write_campaign_report(campaign, cached_mc_map(
             ecfg, ccfg.report.mc_grid, args.mc_cache, scheduler=ccfg.report.scheduler))
         summary["ok"] = True
+        summary["first_step_monotonic_s"] = runner.first_step_monotonic_s
         client.publish_status({"state": "done", "n_tests": summary["n_tests"]}, message="done")
     except HSTestError as exc:
         summary = {"ok": False, "reason": str(exc)}

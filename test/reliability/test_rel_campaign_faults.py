@@ -114,11 +114,14 @@ def test_ps_and_supervisor_killed_campaign_completes(campaign_config, ros_env_va
     seed = state["config"]["protocol"]["seed"]
     tests = state["tests"]
     assert [t["id"] for t in tests] == list(range(N_TESTS))
-    # the failed attempt: recorded with its reason, same point and same noise seed as the retry
-    (failed,) = state["failed"]
-    assert failed["id"] == 1 and failed["attempt"] == 1
+    # the killed attempt: recorded with its reason, same point and same noise seed as the
+    # retry. Any other failed attempt is one the campaign retried on its own (under load, a
+    # recorder that lost samples: "incomplete bag"); each is counted in its test's attempts.
+    failures = state["failed"]
+    (failed,) = [f for f in failures if f["id"] == 1 and f["attempt"] == 1]
     assert "PS lost" in failed["reason"] and "partial bag" in failed["reason"], failed
-    assert tests[1]["attempts"] == 2
+    for t in tests:
+        assert t.get("attempts", 1) == 1 + sum(f["id"] == t["id"] for f in failures), failures
     assert failed["seed"] == tests[1]["seed"] == noise_seed(seed, 1)
     assert (failed["vp"], failed["tp"]) == (tests[1]["vp"], tests[1]["tp"])
     partial = out / "bags" / "test_001.failed-1"

@@ -157,3 +157,72 @@ def test_ns_killed_ps_holds_and_reports_on_diagnostics(ros_env_vars, tmp_path, r
     assert not result_file.exists()  # the NS died without a result
     print(f"\nNS killed: PS held after {silence:.2f} s of silence (ns_timeout {ns_timeout} s), "
           f"{applied} commands applied, none after")
+
+
+def _hs_test_with_fault(env: dict, tmp_path, obs: Observer, victim: str, sig: int,
+                        *args: str) -> tuple[int, dict, str]:
+    """``sstp hs-test --json --record`` with `sig` sent to node `victim` past step 300."""
+    import json
+
+    pid_file = tmp_path / "pids.json"
+    proc = sstp(env, "hs-test", "--json", "--pid-file", str(pid_file), "--vp", str(VP),
+                "--tp", str(TP), "--record", str(tmp_path / "bag"), *args)
+    try:
+        pids = wait_pids(pid_file, {"ns", "ps", "recorder"}, proc)
+        obs.spin_until(lambda: _running_step(obs) > 300, "a running test")
+        os.kill(pids[victim], sig)
+        out, err = proc.communicate(timeout=WAIT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert not [p for p in pids.values() if pid_alive(p)] and not pid_file.exists()
+    return proc.returncode, json.loads(out.splitlines()[-1]), err
+
+
+@pytest.mark.ros(limit=120)
+def test_frozen_ps_in_lock_step_ends_on_the_watchdog_with_its_state(ros_env_vars, tmp_path,
+                                                                    rclpy_context):
+    """SIGSTOP the PS mid-test (lock-step): the NS's watchdog ends the test naming the lost
+    PS; the result keeps the PS's last own status, the bag closes with every closed step, and
+    the stopped PS is still shut down by the launcher."""
+    obs = Observer(rclpy_context)
+    try:
+        rc, result, err = _hs_test_with_fault(ros_env_vars, tmp_path, obs, "ps", signal.SIGSTOP,
+                                              "--watchdog-timeout", "1.0")
+    finally:
+        obs.close()
+    assert rc == 1, err
+    assert not result["ok"]
+    assert result["reason"].startswith("PS lost: no measurement for step "), result["reason"]
+    assert "within watchdog_timeout = 1 s" in result["reason"]
+    assert "ps process exited" not in result["reason"]  # frozen, not dead
+    assert result["ps_status"]["state"] == "active"  # its last own report: held in place
+    step = result["step"]
+    assert 300 < step < result["steps"]
+    assert (result["bag_measurements"], result["bag_complete"]) == (step, True)
+
+
+@pytest.mark.ros(limit=120)
+def test_dead_recorder_in_real_time_is_reported_and_the_test_goes_on(ros_env_vars, tmp_path,
+                                                                     rclpy_context):
+    """SIGKILL the recorder mid-test (real time): the test completes, the launcher names the
+    dead recorder, and the result says the bag is incomplete (exit 3, results printed)."""
+    from sstp_ros.cli import EXIT_INCOMPLETE_BAG
+
+    obs = Observer(rclpy_context)
+    try:
+        rc, result, err = _hs_test_with_fault(
+            ros_env_vars, tmp_path, obs, "recorder", signal.SIGKILL, "--config",
+            str(experiment(tmp_path, simulation={"duration": 6.0})), "--time-scale", "1",
+            "--watchdog-timeout", "2.0")
+    finally:
+        obs.close()
+    assert rc == EXIT_INCOMPLETE_BAG, (result, err[-2000:])
+    assert result["ok"] and result["step"] == result["steps"] == 6000, result["reason"]
+    assert "recorder process exited (-9) mid-test" in result["node_exits"]["recorder"]
+    assert "recorder process exited" in err
+    assert not result["bag_complete"] and "not closed" in result["bag_note"]
+    assert result["bag_measurements"] < result["steps"]
+    assert list(result["startup_s"]) == ["launcher", "nodes", "client", "ps_lifecycle",
+                                         "recorder_match", "ns_match", "first_step", "total"]
