@@ -74,3 +74,49 @@ def _bounded_ros_test(request: pytest.FixtureRequest) -> Iterator[None]:
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
+
+
+#: node processes of this session's domain still alive after a grace at the end of a test:
+#: pid -> (the test that left it, its command line). Reported at the end of the session: a
+#: leftover node holds a DDS participant (and its discovery port) for every later test.
+_LEFT_RUNNING: dict[int, tuple[str, str]] = {}
+LEFTOVER_GRACE_S = 3.0
+
+
+def _domain_processes(domain: str) -> dict[int, str]:
+    """Processes (not this one) whose environment has ROS_DOMAIN_ID = `domain`."""
+    found = {}
+    needle = f"ROS_DOMAIN_ID={domain}".encode()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if needle in (entry / "environ").read_bytes().split(b"\0"):
+                found[int(entry.name)] = (entry / "cmdline").read_bytes().replace(
+                    b"\0", b" ").decode(errors="replace").strip()
+        except OSError:  # gone meanwhile, or not ours to read
+            continue
+    return found
+
+
+@pytest.fixture(autouse=True)
+def _no_node_left_running(request: pytest.FixtureRequest) -> Iterator[None]:
+    yield
+    domain = os.environ.get("ROS_DOMAIN_ID")
+    if domain is None or not Path("/proc").is_dir():
+        return
+    import time
+
+    deadline = time.monotonic() + LEFTOVER_GRACE_S
+    while (left := {p: cmd for p, cmd in _domain_processes(domain).items()
+                    if p not in _LEFT_RUNNING and cmd}) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    for pid, cmd in left.items():
+        _LEFT_RUNNING[pid] = (request.node.nodeid, cmd)
+
+
+def pytest_terminal_summary(terminalreporter) -> None:
+    if _LEFT_RUNNING:
+        terminalreporter.section("node processes left running by tests")
+        for pid, (test, cmd) in sorted(_LEFT_RUNNING.items()):
+            terminalreporter.write_line(f"{pid} after {test}: {cmd[:200]}")

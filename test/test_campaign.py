@@ -37,7 +37,7 @@ def _small(tmp_path: Path, config: str, max_tests: int, duration: float = 6.0,
 @pytest.fixture
 def small_campaign(tmp_path):
     """Verification #2, 9 tests."""
-    return _small(tmp_path, "config/verification2.yaml", 9)
+    return _small(tmp_path, "config/verification2.yaml", 9, duration=2.0)
 
 
 @pytest.fixture(params=["2d", "3d"])
@@ -45,7 +45,7 @@ def resumable_campaign(request, tmp_path):
     """Verification #2 (9 tests), and the 3-D SSTP over (Vp, Tp, gamma_p) on a 3 s record,
     delta_du alone (8 tests, 6 of them the initial design)."""
     if request.param == "2d":
-        return _small(tmp_path, "config/verification2.yaml", 9)
+        return _small(tmp_path, "config/verification2.yaml", 9, duration=2.0)
     return _small(tmp_path, "config/verification3d.yaml", 8, duration=3.0, n_init=6,
                   objectives=["peak_du"])
 

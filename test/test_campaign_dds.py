@@ -4,13 +4,10 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
@@ -113,34 +110,6 @@ def test_no_process_left_running(finished):
     _pids_gone(finished[0])
 
 
-def test_killed_supervisor_resumes_to_the_same_design(finished, campaign_config, ros_env_vars,
-                                                      tmp_path):
-    out = tmp_path / "cut"
-    proc = _campaign(campaign_config, out, ros_env_vars)
-    state = out / "campaign.json"
-    deadline = time.monotonic() + 300
-    while not (state.exists() and len(json.loads(state.read_text())["tests"]) >= 3):
-        assert proc.poll() is None, proc.communicate()[1]
-        assert time.monotonic() < deadline
-        time.sleep(0.2)
-    os.kill(json.loads((out / "pids.json").read_text())["supervisor"], signal.SIGKILL)
-    _, stderr = proc.communicate(timeout=60)
-    assert proc.returncode != 0
-    done = len(json.loads(state.read_text())["tests"])
-    assert 3 <= done < 6, stderr
-
-    resumed = _campaign(campaign_config, out, ros_env_vars, "--resume")
-    stdout, stderr = resumed.communicate(timeout=350)
-    assert resumed.returncode == 0, stderr
-    ids = [int(line.split()[1]) for line in stderr.splitlines() if line.startswith("test ")]
-    assert ids == list(range(done, 6))  # no finished HS test repeated
-    whole = json.loads((finished[0] / "campaign.json").read_text())
-    again = json.loads(state.read_text())
-    np.testing.assert_array_equal(again["design"]["X"], whole["design"]["X"])
-    assert [t["hs"] for t in again["tests"]] == [t["hs"] for t in whole["tests"]]
-    _pids_gone(out)
-
-
 def test_report_from_the_logs_equals_the_live_campaign(finished, tmp_path):
     from sstp_ros.report.bag_report import report
 
@@ -151,42 +120,3 @@ def test_report_from_the_logs_equals_the_live_campaign(finished, tmp_path):
         assert t["steps"] == 3000
         assert 0 <= t["tracking"]["J1_delay_ms"] < 5  # the emulated 1 ms lag, seen in the log
         assert Path(t["figure"]).exists()
-
-
-def test_campaign_with_an_external_ps(campaign_config, ros_env_vars, tmp_path):
-    """`--ps external`: the launcher starts no PS; the supervisor drives the one that runs."""
-    from sstp_ros.hs_test import ros_args
-    from sstp_ros.processes import NodeSpec, running_nodes
-
-    exp = campaign_config.parent / "exp.yaml"
-    ps = NodeSpec("ps", [sys.executable, "-m", "sstp_ros.cli", "node", "ps",
-                         *ros_args({"config": str(exp)})], ros_env_vars)
-    out = tmp_path / "external"
-    with running_nodes([ps], log_dir=tmp_path) as procs:
-        proc = _campaign(campaign_config, out, ros_env_vars, "--ps", "external")
-        stdout, stderr = proc.communicate(timeout=350)
-        assert procs["ps"].alive()  # the launcher left the external PS alone
-    assert proc.returncode == 0, stderr
-    summary = json.loads(stdout)
-    assert summary["ok"] and summary["n_tests"] == 6
-    assert list((out / "logs").glob("ns*")) and not list((out / "logs").glob("ps*"))
-    _pids_gone(out)
-
-
-def test_real_time_campaign_runs_on_the_servo_clock(campaign_config, ros_env_vars, tmp_path):
-    """`--time-scale 1`: the emulated PS's servo clock paces every test, and campaign.json
-    keeps each test's servo figures."""
-    camp = yaml.safe_load(campaign_config.read_text())
-    camp["protocol"].update(max_tests=5, min_tests=5)  # n_init 4, as above
-    config = campaign_config.parent / "campaign_rt.yaml"
-    config.write_text(yaml.safe_dump(camp))
-    out = tmp_path / "rt"
-    proc = _campaign(config, out, ros_env_vars, "--time-scale", "1")
-    stdout, stderr = proc.communicate(timeout=350)
-    assert proc.returncode == 0, stderr
-    tests = json.loads((out / "campaign.json").read_text())["tests"]
-    assert len(tests) == 5
-    for t in tests:
-        assert t["ns"]["ps_paced"] is True
-        assert t["ns"]["servo_ticks"] >= t["ns"]["steps"]  # >= 1 tick a step
-    _pids_gone(out)

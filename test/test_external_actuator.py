@@ -191,6 +191,8 @@ def test_campaign_with_a_standard_managed_ps(ros_env_vars, tmp_path):
         stop_node(ps)
     assert run.returncode == 0, run.stderr
     assert "offers no /ps/reset_specimen" in run.stderr
+    # the launcher started the NS, not a PS of its own
+    assert list((out / "logs").glob("ns*")) and not list((out / "logs").glob("ps*"))
     state = json.loads((out / "campaign.json").read_text())
     assert len(state["tests"]) == 3 and not state["failed"]
     for t in state["tests"]:

@@ -6,7 +6,8 @@ One campaign (5 tests, 3 s records, real time so a test lasts long enough to be 
    the same noise seed, and the campaign goes on;
 2. the supervisor is then SIGKILLed: ``--resume`` completes with no finished HS test
    repeated and nothing recorded lost (every finished test's bag opens with one command and
-   one measurement per step).
+   one measurement per step);
+3. every test, before and after both kills, ran on the PS's servo clock.
 """
 
 from __future__ import annotations
@@ -122,6 +123,9 @@ def test_ps_and_supervisor_killed_campaign_completes(campaign_config, ros_env_va
     assert "PS lost" in failed["reason"] and "partial bag" in failed["reason"], failed
     for t in tests:
         assert t.get("attempts", 1) == 1 + sum(f["id"] == t["id"] for f in failures), failures
+        # real time: the emulated PS's servo clock paced every test (>= 1 tick a step), and
+        # campaign.json keeps each test's servo figures
+        assert t["ns"]["ps_paced"] is True and t["ns"]["servo_ticks"] >= t["ns"]["steps"], t
     assert failed["seed"] == tests[1]["seed"] == noise_seed(seed, 1)
     assert (failed["vp"], failed["tp"]) == (tests[1]["vp"], tests[1]["tp"])
     partial = out / "bags" / "test_001.failed-1"
