@@ -102,28 +102,57 @@ class DataPath:
                 raise  # not the shutdown: a fault, whose traceback goes to the node's log
 
     def _wait_and_take(self, subs: list[Subscription], ctx) -> None:
-        with contextlib.ExitStack() as held:
-            try:
-                for sub in subs:
-                    held.enter_context(sub.handle)
-                held.enter_context(ctx.handle)
-            except InvalidHandle:  # destroyed meanwhile: pick up the new set next round
-                return
-            handles = [sub.handle for sub in subs]
-            wait_set = _rclpy.WaitSet(len(handles), 0, 0, 0, 0, 0, ctx.handle)
+        try:
+            taker = SubscriptionTaker(subs, ctx)
+        except InvalidHandle:  # destroyed meanwhile: pick up the new set next round
+            return
+        with taker:
             while not self._stop.is_set() and list(self.node.subscriptions) == subs:
-                wait_set.clear_entities()
-                for handle in handles:
-                    wait_set.add_subscription(handle)
-                wait_set.wait(self.WAIT_NS)
-                for sub, handle in zip(subs, handles, strict=True):
-                    while (taken := handle.take_message(sub.msg_type, sub.raw)) is not None:
-                        if sub._callback_type is Subscription.CallbackType.MessageOnly:
-                            sub.callback(taken[0])
-                        else:
-                            sub.callback(*taken)
+                taker.poll(self.WAIT_NS)
                 if self.batch_s:
                     time.sleep(self.batch_s)
+
+
+class SubscriptionTaker:
+    """An rcl wait set of fixed subscriptions whose ready messages go straight into their
+    callbacks, on the calling thread (:class:`DataPath`'s loop, the site's step): what an
+    executor does for them, without its per-wake-up Python. Each subscription handle is held
+    until :meth:`close` (a concurrent destroy is deferred, as the executor does)."""
+
+    def __init__(self, subs: Sequence[Subscription], ctx) -> None:
+        self._held = contextlib.ExitStack()
+        try:
+            for sub in subs:
+                self._held.enter_context(sub.handle)
+            self._held.enter_context(ctx.handle)
+        except BaseException:
+            self._held.close()
+            raise
+        self._subs = [(sub, sub.handle) for sub in subs]
+        self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, ctx.handle)
+
+    def poll(self, timeout_ns: int) -> None:
+        """Wait up to ``timeout_ns`` for a message, then run every ready one's callback."""
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        for _sub, handle in self._subs:
+            wait_set.add_subscription(handle)
+        wait_set.wait(timeout_ns)
+        for sub, handle in self._subs:
+            while (taken := handle.take_message(sub.msg_type, sub.raw)) is not None:
+                if sub._callback_type is Subscription.CallbackType.MessageOnly:
+                    sub.callback(taken[0])
+                else:
+                    sub.callback(*taken)
+
+    def close(self) -> None:
+        self._held.close()
+
+    def __enter__(self) -> SubscriptionTaker:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def spin_until_shutdown(node, ready_name: str, on_exit: Callable[[], None] = lambda: None, *,

@@ -5,8 +5,9 @@ launcher pieces (``sstp_ros.hs_test``: the PS, recorder and live view as node pr
 PS lifecycle, the bag's drain handshake, the results), with :class:`DdsPsBackend` as the
 session's backend: each imposed trial is one /hs/command stamped ``k * dt`` (``k`` counts the
 imposed trials, so with an explicit integrator ``k`` is the OpenSees step), answered by the
-/hs/measurement with its stamp. The serving thread spins the backend's own executor while it
-waits (no thread hand-off on the step path). In real time the PS's servo clock paces the test
+/hs/measurement with its stamp. The serving thread takes the backend's messages itself while
+it waits (:class:`~sstp_ros.nodes.runtime.SubscriptionTaker`: no executor, no thread
+hand-off on the step path). In real time the PS's servo clock paces the test
 (the site sends each trial as soon as the previous one is answered, as ``ps_paced`` NS).
 A recorded lock-step test waits for the recorder to stay within ``RECORDER_WINDOW_STEPS``.
 
@@ -61,15 +62,13 @@ class DdsPsBackend:
     def __init__(self, context, cfg: ExperimentConfig, test_id: str, watchdog_timeout: float,
                  recorder_window: int) -> None:
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
 
         from sstp_ros import contract as c
+        from sstp_ros.nodes.runtime import SubscriptionTaker
 
         self.c = c
         self.node = rclpy.create_node("opensees_site", context=context,
                                       start_parameter_services=False)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
         self.dt_ns = c.dt_to_ns(cfg.simulation.dt)
         self.test_id = test_id
         self.buf = c.JointStateBuffer([e.name for e in cfg.specimen])
@@ -81,6 +80,7 @@ class DdsPsBackend:
                                       c.RECORDED_QOS)
         self.node.create_subscription(c.DiagnosticArray, c.DIAGNOSTICS_TOPIC,
                                       self._on_diagnostics, c.DIAGNOSTICS_QOS)
+        self._taker = SubscriptionTaker(list(self.node.subscriptions), context)
         self.experiment_pub = self.node.create_publisher(c.EXPERIMENT_TYPE, c.EXPERIMENT_TOPIC,
                                                          c.EXPERIMENT_QOS)
         self.watchdog_ns = round(watchdog_timeout * c.NS_PER_S)
@@ -93,8 +93,12 @@ class DdsPsBackend:
         self.latency_ns: list[int] = []
 
     def close(self) -> None:
-        self.executor.shutdown()
+        self._taker.close()
         self.node.destroy_node()
+
+    def _spin(self, timeout_sec: float) -> None:
+        """Run the callbacks of what arrives within ``timeout_sec``."""
+        self._taker.poll(max(0, round(timeout_sec * 1e9)))
 
     def wait_for_ps(self, timeout: float = MATCH_TIMEOUT_S) -> None:
         from sstp_ros.hs_test import HSTestError
@@ -104,7 +108,7 @@ class DdsPsBackend:
             if time.monotonic() > deadline:
                 raise HSTestError(f"no PS on {self.c.COMMAND_TOPIC} / "
                                   f"{self.c.MEASUREMENT_TOPIC} after {timeout:g} s")
-            self.executor.spin_once(timeout_sec=0.05)
+            self._spin(0.05)
 
     def announce(self, cfg: ExperimentConfig, time_scale: float, client: str) -> None:
         """/hs/experiment: what the recorder, the live view and ``sstp redrive`` key on."""
@@ -113,7 +117,7 @@ class DdsPsBackend:
             cfg.model_dump(mode="json"), test_id=self.test_id, vp=None, tp=None,
             time_scale=time_scale, ns="opensees genericClient", client=client)))
 
-    # --- callbacks (run inside impose's spin) -------------------------------------------------
+    # --- callbacks (run inside _spin) -------------------------------------------------
     def _on_measurement(self, msg) -> None:
         c = self.c
         if c.stamp_to_ns(msg.header.stamp) != self.step * self.dt_ns or self._answer:
@@ -140,7 +144,7 @@ class DdsPsBackend:
     def impose(self, du: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         from sstp_ros.site.session import BackendError
 
-        c, spin = self.c, self.executor.spin_once
+        c, spin = self.c, self._spin
         k = self.step + 1
         if self.window_ns and not self.recorder_note:
             since = time.monotonic()
@@ -150,7 +154,7 @@ class DdsPsBackend:
                                           f"{RECORDER_TIMEOUT_S:g} s at step {k}: not waiting "
                                           "for it any more (the bag will be incomplete)")
                     break
-                spin(timeout_sec=0.01)
+                spin(0.01)
         if self.trip:
             raise BackendError(self.trip)
         self.buf.position[:] = du
@@ -166,7 +170,7 @@ class DdsPsBackend:
             if now > limit:
                 raise BackendError(f"PS lost: no measurement for step {k} within "
                                    f"{(limit - t_send) * 1e-9:g} s")
-            spin(timeout_sec=(limit - now) * 1e-9)
+            spin((limit - now) * 1e-9)
         self.latency_ns.append(time.monotonic_ns() - t_send)
         return self._answer
 
