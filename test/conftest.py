@@ -99,6 +99,12 @@ def _domain_processes(domain: str) -> dict[int, str]:
     return found
 
 
+def _own_pool(cmd: str) -> bool:
+    """This process's own worker pool (sstp_ros.parallel's local Dask cluster, kept for the
+    process's life by design), not a node."""
+    return "from multiprocessing." in cmd
+
+
 @pytest.fixture(autouse=True)
 def _no_node_left_running(request: pytest.FixtureRequest) -> Iterator[None]:
     yield
@@ -109,7 +115,8 @@ def _no_node_left_running(request: pytest.FixtureRequest) -> Iterator[None]:
 
     deadline = time.monotonic() + LEFTOVER_GRACE_S
     while (left := {p: cmd for p, cmd in _domain_processes(domain).items()
-                    if p not in _LEFT_RUNNING and cmd}) and time.monotonic() < deadline:
+                    if p not in _LEFT_RUNNING and cmd and not _own_pool(cmd)}
+           ) and time.monotonic() < deadline:
         time.sleep(0.2)
     for pid, cmd in left.items():
         _LEFT_RUNNING[pid] = (request.node.nodeid, cmd)
