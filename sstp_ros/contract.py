@@ -121,6 +121,22 @@ SURROGATE_TOPIC_PREFIX = "/sstp/surrogate/"
 CAMPAIGN_QOS = EXPERIMENT_QOS
 
 
+def project_topics() -> dict[str, str]:
+    """Every topic this project's nodes publish (un-namespaced), with its type
+    (``pkg/msg/Type``): what the live view advertises before a viewer can connect."""
+    from sensor_msgs.msg import CompressedImage
+
+    from sstp_ros.physics.responses import RESPONSE_NAMES
+
+    types = {COMMAND_TOPIC: COMMAND_TYPE, MEASUREMENT_TOPIC: MEASUREMENT_TYPE,
+             EXPERIMENT_TOPIC: EXPERIMENT_TYPE, RECORDED_TOPIC: RECORDED_TYPE,
+             DIAGNOSTICS_TOPIC: DiagnosticArray, PS_SERVO_TOPIC: DiagnosticArray,
+             CAMPAIGN_TOPIC: String,
+             **{SURROGATE_TOPIC_PREFIX + name: CompressedImage for name in RESPONSE_NAMES}}
+    return {topic: f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}"
+            for topic, cls in types.items()}
+
+
 def experiment_text(experiment: Mapping, **test: object) -> str:
     """The /hs/experiment payload: {"test": test id, Vp, Tp, time scale...,
     "experiment": the whole experiment config as JSON-able data}."""

@@ -3,7 +3,10 @@
 It speaks the Foxglove WebSocket protocol as the Foxglove app does (subprotocol
 ``foxglove.sdk.v1``): it takes the server's ``advertise`` messages, subscribes to the channels
 it wants, and keeps every binary Message Data frame (opcode 1: uint32 subscription id, uint64
-log time, payload; little endian) of them, in arrival order. ROS-free.
+log time, payload; little endian) of them, in arrival order. Like the app, it subscribes once
+per channel; what the server refuses (a ``status`` message of level error, e.g. "Unknown
+channel ID") is kept in ``server_errors``, so a test names it rather than finding a channel
+empty. ROS-free.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from collections.abc import Callable, Iterable
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 MESSAGE_DATA = 1
+STATUS_ERROR = 2  # a status message's level: 0 info, 1 warning, 2 error
 _HEADER = struct.Struct("<BIQ")
 
 
@@ -36,6 +40,8 @@ class HeadlessViewer:
         #: topic -> the advertised channel (schemaName, schemaEncoding, schema, encoding ...)
         self.channels: dict[str, dict] = {}
         self.subscribed: set[str] = set()
+        #: the messages of the server's error statuses, in arrival order
+        self.server_errors: list[str] = []
         self.error: BaseException | None = None
         self.closed_by_server = False
         self._connected = threading.Event()
@@ -53,7 +59,8 @@ class HeadlessViewer:
             if self.error is not None:
                 raise RuntimeError(f"viewer failed: {self.error!r}") from self.error
             if time.monotonic() > deadline:
-                raise TimeoutError(f"viewer: {what} not within {timeout} s")
+                raise TimeoutError(f"viewer: {what} not within {timeout} s (server errors: "
+                                   f"{self.server_errors or 'none'})")
             time.sleep(0.02)
 
     def stop(self) -> None:
@@ -98,6 +105,8 @@ class HeadlessViewer:
                 self.error = exc
 
     def _control(self, ws, message: dict, by_sub: dict[int, str]) -> None:
+        if message.get("op") == "status" and message.get("level") == STATUS_ERROR:
+            self.server_errors.append(message.get("message", ""))
         if message.get("op") != "advertise":
             return
         subscriptions = []

@@ -83,7 +83,7 @@ def test_viewer_gets_every_step_of_a_real_time_hs_test(ros_env_vars, tmp_path):
     result = json.loads(out.splitlines()[-1])
     assert result["ok"] and result["live"] == f"ws://127.0.0.1:{port}"
     assert "live" in pids and not [p for p in pids.values() if pid_alive(p)], pids
-    assert viewer.error is None, viewer.error
+    assert viewer.error is None and not viewer.server_errors, (viewer.error, viewer.server_errors)
 
     steps, dt_ns = result["steps"], round(0.001 * c.NS_PER_S)
     for topic in HS_TOPICS:
@@ -144,6 +144,8 @@ def test_campaign_view_one_surrogate_image_per_refit_live_and_in_the_bags(ros_en
     assert proc.returncode == 0, stderr
     assert f"live view on ws://127.0.0.1:{port}" in stderr
     assert viewer.error is None, viewer.error
+    assert not viewer.server_errors and not late.server_errors, (viewer.server_errors,
+                                                                 late.server_errors)
     n_tests = json.loads(stdout.splitlines()[-1])["n_tests"]
     assert n_tests == 6
     for topic in LATCHED:  # the late viewer's first message was sent before it connected
@@ -305,9 +307,19 @@ def test_samples_a_stalled_live_node_never_received_are_counted(ros_env_vars, rc
     from sstp_ros.nodes.live import DIAGNOSTICS_PERIOD
     from sstp_ros.processes import stop_node
 
-    proc, _url = start_live(ros_env_vars, tmp_path, "--depth", "10")
+    proc, url = start_live(ros_env_vars, tmp_path, "--depth", "10")
     source = LiveStatus(rclpy_context, "/live_test", String)
     try:
+        # the project's topics are advertised before anyone publishes them, so before a
+        # viewer can connect (foxglove-sdk's advertise race: sstp_ros.nodes.live)
+        viewer = HeadlessViewer(url).start()
+        try:
+            viewer.wait(lambda v: set(c.project_topics()) <= set(v.channels), 20.0,
+                        "the project's topics advertised")
+        finally:
+            viewer.stop()
+        assert not viewer.server_errors, viewer.server_errors
+        assert viewer.channels[c.COMMAND_TOPIC]["schemaName"] == "sensor_msgs/msg/JointState"
         source.spin_until(lambda: source.pub.get_subscription_count() >= 1, 20.0,
                           "live subscription")
         sent, deadline = 0, time.monotonic() + 20.0

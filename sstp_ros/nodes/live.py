@@ -17,6 +17,14 @@ transient-local; their last messages (and the last /diagnostics of each node) ar
 to each viewer that subscribes (:class:`LatestMessages`), so a late viewer sees the current
 experiment, campaign state and statuses at once.
 
+The project's own topics (:func:`~sstp_ros.contract.project_topics`) are advertised before the
+server listens, not as they appear. foxglove-sdk 0.30.3 sends a new channel's advertisement
+before it records the channel for the viewer, so a viewer that subscribes at once can be
+refused ("Unknown channel ID") and never gets that channel: 17-117 of 1000 channels with the
+server and three busy loops on one core, 0 of 1000 made before the viewer connected
+(``bench/foxglove_advertise_race.py``). Other topics (a real actuator's own) are still
+created as they appear, where the SDK's race remains.
+
 What is lost is reported on ``/diagnostics`` (status ``live: foxglove bridge``): per topic the
 samples this node never received (gaps in the publishers' sequence numbers, counted on topics
 with one publisher), and each time the SDK found a viewer's queue full and dropped its oldest
@@ -197,15 +205,17 @@ class LiveBridge(Node):
     """Discovers topics (main thread) and bridges their raw messages (its data node's thread)."""
 
     def __init__(self, select: TopicFilter, url: str, queue_full: QueueFullCounter,
-                 viewers: Viewers, latest: LatestMessages, *, depth: int = DEFAULT_DEPTH,
+                 viewers: Viewers, latest: LatestMessages, channels: dict[str, object], *,
+                 depth: int = DEFAULT_DEPTH,
                  discovery_period: float = DEFAULT_DISCOVERY_PERIOD) -> None:
+        """``channels``: the Foxglove channels made before the server listened, by topic."""
         super().__init__(NODE_NAME)
         self.hs_node = rclpy.create_node(DATA_NODE_NAME, context=self.context)
         self._discovery = TopicDiscovery(self, select)
         self._depth = depth
         self._url, self._queue_full, self._viewers = url, queue_full, viewers
         self._latest = latest
-        self._channels: dict[str, object] = {}
+        self._channels = channels
         self._counts: dict[str, TopicCount] = {}
         self._subs: dict[str, object] = {}
         self.matched = MatchedReaders(self._subs)
@@ -217,14 +227,13 @@ class LiveBridge(Node):
         self.create_timer(DIAGNOSTICS_PERIOD, self.report)
 
     def discover(self) -> None:
-        import foxglove
-
         for t in self._discovery.new_topics():
-            schema = foxglove.Schema(
-                name=msg_definitions.normalize_type(t.msgtype), encoding="ros2msg",
-                data=msg_definitions.full_definition(t.msgtype).encode())
-            channel = foxglove.Channel(t.topic, schema=schema, message_encoding="cdr")
-            self._channels[t.topic] = channel
+            channel = self._channels.get(t.topic)
+            if channel is None or channel.schema_name() != msg_definitions.normalize_type(
+                    t.msgtype):
+                if channel is not None:  # announced with the project's type, published with another
+                    channel.close()
+                channel = self._channels[t.topic] = foxglove_channel(t.topic, t.msgtype)
             count = self._counts[t.topic] = TopicCount()
             qos = live_qos(t.offered, self._depth)
             latched = (qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
@@ -254,7 +263,7 @@ class LiveBridge(Node):
         viewers, subscriptions = self._viewers.counts()
         lost = sum(n.lost for n in self._counts.values())
         values: dict[str, object] = {
-            "url": self._url, "topics": len(self._channels), "viewers": viewers,
+            "url": self._url, "topics": len(self._subs), "viewers": viewers,
             "subscriptions": subscriptions,
             "received": sum(n.received for n in self._counts.values()), "lost": lost,
             "viewer_queue_full_events": self._queue_full.events, **self.matched.values(),
@@ -278,6 +287,15 @@ class LiveBridge(Node):
         level, message, values = self.status()
         status = c.diagnostic_status(STATUS_NAME, level, message, values)
         self._diag.publish(c.diagnostic_array([status], self.get_clock().now().to_msg()))
+
+
+def foxglove_channel(topic: str, msgtype: str):
+    """The Foxglove channel of a ROS topic: the bags' schema (``ros2msg``), CDR messages."""
+    import foxglove
+
+    schema = foxglove.Schema(name=msg_definitions.normalize_type(msgtype), encoding="ros2msg",
+                             data=msg_definitions.full_definition(msgtype).encode())
+    return foxglove.Channel(topic, schema=schema, message_encoding="cdr")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -315,6 +333,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.getLogger(SDK_QUEUE_LOGGER).addHandler(queue_full)
     latest = LatestMessages()
     viewers = Viewers(latest)
+    # before the server listens: see the module docstring (the SDK's advertise race)
+    channels = {topic: foxglove_channel(topic, msgtype)
+                for topic, msgtype in c.project_topics().items() if select(topic)}
     try:
         server = foxglove.start_server(name="sstp_ros", host=args.host, port=args.port,
                                        server_listener=viewers,
@@ -326,7 +347,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     rclpy.init(args=argv)
     try:
-        node = LiveBridge(select, url, queue_full, viewers, latest, depth=args.depth,
+        node = LiveBridge(select, url, queue_full, viewers, latest, channels, depth=args.depth,
                           discovery_period=args.discovery_period)
         spin_until_shutdown(node, NODE_NAME, banner=f"live view on {url} (Foxglove: Open "
                             "connection > Foxglove WebSocket)")
