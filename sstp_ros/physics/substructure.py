@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from sstp_ros.physics.ground_motion import StepMotion
-from sstp_ros.physics.integrators import make_integrator
+from sstp_ros.physics.integrators import make_integrator, rowmul
 from sstp_ros.physics.structure import Structure
 
 
@@ -56,7 +56,7 @@ class NumericalSubstructure:
         if self.done:
             raise RuntimeError("test finished: no further command")
         self._u_next = self.integrator.predict(self.state)
-        return self._u_next @ self._BT
+        return rowmul(self._u_next, self._BT)
 
     def close_step(self, force: np.ndarray) -> None:
         """Close step k + 1 with the measured PS force (n, m) answering next_command()."""
