@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -151,6 +152,33 @@ def is_rate_dependent(model: BaseModel) -> bool:
     return isinstance(model, ViscousDamperConfig) or bool(getattr(model, "rate_dependent", False))
 
 
+def uses_opensees(model: BaseModel) -> bool:
+    """Whether a specimen model is (or has a part that is) an OpenSees material: only
+    OpenSees itself can tell whether it accepts it."""
+    if isinstance(model, ParallelConfig):
+        return any(uses_opensees(p) for p in model.parts)
+    return isinstance(model, OpenSeesMaterialConfig)
+
+
+def restoring_kind(cfgs: Sequence[BaseModel], keys: Sequence[str]) -> str:
+    """The one restoring-model type of the PS elements' models `cfgs` (vectorised over the
+    elements, so they must share it, and parallel parts must line up); ValueError naming the
+    keys otherwise."""
+    kinds = {c.type for c in cfgs}
+    if len(kinds) != 1:
+        raise ValueError(f"{', '.join(keys)}: PS elements must share one restoring-model type, "
+                         f"got {sorted(kinds)}")
+    kind = kinds.pop()
+    if kind == "parallel":
+        counts = {len(c.parts) for c in cfgs}
+        if len(counts) != 1:
+            raise ValueError(f"{', '.join(keys)}: parallel specimens of the PS elements must "
+                             "have the same number of parts")
+        for i in range(counts.pop()):
+            restoring_kind([c.parts[i] for c in cfgs], [f"{k}.parts.{i}" for k in keys])
+    return kind
+
+
 class ElementConfig(StrictModel):
     """One PS element, driven by one actuator between two nodes; du = u[dofs[1]] - u[dofs[0]]."""
 
@@ -289,6 +317,9 @@ class ExperimentConfig(StrictModel):
         if iota is not None and len(iota) != n:
             raise ValueError(f"structure.ground_influence: {len(iota)} entries for {n} masses")
         names = [e.name for e in self.specimen]
+        for key in ("hs_model", "cs_model"):
+            restoring_kind([getattr(e, key) for e in self.specimen],
+                           [f"specimen.{j}.{key}" for j in range(len(self.specimen))])
         if len(set(names)) != len(names):
             raise ValueError(f"specimen: actuator names must be unique, got {names}")
         if self.structure.damping.model == "rayleigh" and max(self.structure.damping.modes) > n:

@@ -37,6 +37,7 @@ EXPERIMENT_TYPE = String
 RECORDED_TYPE = Header
 
 PS_NODE_NAME = "ps"
+NS_NODE_NAME = "ns_integrator"
 #: Name of the PS's DiagnosticStatus on /diagnostics (the NS watches it for trips).
 PS_STATUS_NAME = f"{PS_NODE_NAME}: actuator"
 PS_CHANGE_STATE_SERVICE = f"/{PS_NODE_NAME}/change_state"

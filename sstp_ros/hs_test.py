@@ -25,7 +25,7 @@ import yaml
 
 from sstp_ros import contract as c
 from sstp_ros import ros_env
-from sstp_ros.config import ExperimentConfig
+from sstp_ros.config import ExperimentConfig, uses_opensees
 from sstp_ros.processes import NodeProcess, NodeSpec, running_nodes
 from sstp_ros.startup import StartupPhases
 
@@ -90,7 +90,8 @@ def check_lab_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
         check_port(opts.live)
     if not opts.lock_step_rate:
         refuse_lock_step_rate(cfg, opts.time_scale)
-    if opts.ps == "emulator":  # an OpenSees material OpenSees refuses, before nodes start
+    if opts.ps == "emulator" and any(uses_opensees(e.hs_model) for e in cfg.specimen):
+        # an OpenSees material OpenSees refuses, before nodes start (this loads the physics)
         from sstp_ros.physics.emulator import specimen_model
 
         specimen_model(cfg, "hs")
@@ -152,7 +153,6 @@ class LabClient:
         from std_srvs.srv import Trigger
 
         from sstp_ros import contract as c
-        from sstp_ros.nodes.ns_node import NS_NODE_NAME
 
         self.context = Context()
         rclpy.init(context=self.context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
@@ -162,7 +162,7 @@ class LabClient:
         self.change_state = self.node.create_client(ChangeState, c.PS_CHANGE_STATE_SERVICE)
         self.get_state = self.node.create_client(GetState, c.PS_GET_STATE_SERVICE)
         self.reset = self.node.create_client(Trigger, c.PS_RESET_SPECIMEN_SERVICE)
-        self.start = self.node.create_client(Trigger, f"/{NS_NODE_NAME}/start")
+        self.start = self.node.create_client(Trigger, f"/{c.NS_NODE_NAME}/start")
         self._offered: dict[str, bool] = {}  # optional PS services, by name
         self._recorded: tuple[str, int, int] | None = None  # (test id, stamp, source time)
         self.node.create_subscription(c.RECORDED_TYPE, c.RECORDED_TOPIC, self._on_recorded,
@@ -178,8 +178,19 @@ class LabClient:
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
+    def wait_for_service(self, client, timeout: float) -> bool:
+        """Whether `client`'s server is up within `timeout`. rclpy's ``wait_for_service``
+        looks every 0.25 s (rclpy issue #58), up to 0.25 s of each start-up phase; this spins
+        the executor and looks every 10 ms."""
+        deadline = time.monotonic() + timeout
+        while not client.service_is_ready():
+            if time.monotonic() >= deadline or not self.context.ok():
+                return False
+            self.executor.spin_once(timeout_sec=0.01)
+        return True
+
     def call(self, client, request, timeout: float = CALL_TIMEOUT):
-        if not client.wait_for_service(timeout_sec=timeout):
+        if not self.wait_for_service(client, timeout):
             raise HSTestError(f"service {client.srv_name} not available after {timeout} s")
         future = client.call_async(request)
         self.executor.spin_until_future_complete(future, timeout_sec=timeout)
@@ -204,7 +215,7 @@ class LabClient:
         managed node has only the lifecycle services); the first "no" is logged once."""
         known = self._offered.get(client.srv_name)
         if known is None:
-            known = self._offered[client.srv_name] = client.wait_for_service(timeout_sec=timeout)
+            known = self._offered[client.srv_name] = self.wait_for_service(client, timeout)
             if not known:
                 print(f"{self.log_prefix}: the PS offers no {client.srv_name}: {what}",
                       file=sys.stderr, flush=True)
@@ -423,11 +434,17 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
                           ready_name="ns_integrator")]
         specimen, result, since_ns = "", {}, 0
         phases.mark("launcher")
-        with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp) as procs:
-            phases.mark("nodes")
-            client = LabClient()
-            servo = PSServoFigures(client.node)
+        clients: list[LabClient] = []
+
+        def start_client() -> None:  # while the nodes boot: it discovers them meanwhile
+            clients.append(LabClient())
             phases.mark("client")
+
+        with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp,
+                           meanwhile=start_client) as procs:
+            phases.mark("nodes")
+            client = clients[0]
+            servo = PSServoFigures(client.node)
             try:
                 specimen = client.prepare_ps()
                 phases.mark("ps_lifecycle")

@@ -16,7 +16,7 @@ import signal
 import subprocess
 import tempfile
 import time
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -181,8 +181,11 @@ def running_nodes(
     pid_file: Path | None = None,
     log_dir: Path | None = None,
     grace: float = 5.0,
+    meanwhile: Callable[[], object] | None = None,
 ) -> Iterator[dict[str, NodeProcess]]:
     """Run nodes for the duration of a ``with`` block; they are stopped however it exits.
+    ``meanwhile`` runs once all are spawned, before they are waited on: the launcher's own
+    client starts (and discovers them) while they boot.
 
     Nodes start together (each boot is mostly its interpreter's imports: started one after
     the other they added up to seconds) and are then waited on, in order; the PID file is
@@ -199,6 +202,8 @@ def running_nodes(
                 procs[spec.name] = spawn_node(spec, log_dir)
             if pid_file is not None:
                 write_pid_file(pid_file, procs)
+            if meanwhile is not None:
+                meanwhile()
             for spec in specs:
                 wait_ready(procs[spec.name], spec, started)
             yield procs

@@ -124,3 +124,18 @@ def test_a_3d_test_point_sets_the_pulse_and_is_checked_against_the_bounds():
     check_test_point(test, 0.3, 2.0)
     with pytest.raises(ValueError, match=r"gamma_p = 2\.9 outside bounds\.gamma_p \[1\.5, 2\.7\]"):
         check_test_point(experiment_at(cfg, {"vp": 0.3, "tp": 2.0, "gamma_p": 2.9}), 0.3, 2.0)
+
+
+def test_ps_elements_of_different_model_types_are_refused_naming_them(tmp_path):
+    """One vectorised model drives every PS element: the config refuses mixed types (before
+    a launcher starts anything, without loading the physics)."""
+    data = read_yaml("config/structure_frame2.yaml")
+    data["specimen"][1]["hs_model"] = {"type": "linear", "k": 1e5}
+    path = tmp_path / "mixed.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as err:
+        load_experiment(path)
+    msg = str(err.value)
+    assert str(path) in msg
+    assert "specimen.0.hs_model, specimen.1.hs_model: PS elements must share one " \
+           "restoring-model type, got ['bouc_wen', 'linear']" in msg

@@ -162,7 +162,7 @@ def test_real_time_short_test_completes(ros_env_vars, tmp_path):
     assert out["ok"] and out["step"] == out["steps"] == 400
     # the start-up's parts, in the order they happen, each >= 0, summing to the total
     phases = out["startup_s"]
-    assert list(phases) == ["launcher", "nodes", "client", "ps_lifecycle", "ns_match",
+    assert list(phases) == ["launcher", "client", "nodes", "ps_lifecycle", "ns_match",
                             "first_step", "total"], phases
     assert min(phases.values()) >= 0
     assert abs(sum(phases.values()) - 2 * phases["total"]) < 1e-3

@@ -65,11 +65,10 @@ from sstp_ros.physics.structure import Structure
 from sstp_ros.physics.substructure import NumericalSubstructure
 from sstp_ros.physics.tracking import TrackingRecorder
 
-NS_NODE_NAME = "ns_integrator"
 #: s a held command waits for a silent recorder: below the PS's ``ns_timeout`` (2 s), or a
 #: dead recorder looked like a lost NS to the PS, which held, and the test ended "PS lost"
 RECORDER_TIMEOUT_S = 1.0
-STATUS_NAME = f"{NS_NODE_NAME}: test"
+STATUS_NAME = f"{c.NS_NODE_NAME}: test"
 
 
 def build_substructure(cfg: ExperimentConfig, vp: float | None, tp: float | None):
@@ -217,7 +216,7 @@ class NSNode(Node):
     SPIN_NS = 300_000  # busy-wait the last 0.3 ms before a deadline (sleep wakes up late)
 
     def __init__(self, **kwargs) -> None:
-        super().__init__(NS_NODE_NAME, **kwargs)
+        super().__init__(c.NS_NODE_NAME, **kwargs)
         for name, default in (
             ("config", ""), ("vp", 0.0), ("tp", 0.0), ("test_id", ""), ("time_scale", 0.0),
             ("watchdog_timeout", 0.1), ("match_timeout", 10.0), ("result_file", ""),
@@ -228,7 +227,7 @@ class NSNode(Node):
         # the HS data path lives on its own small node (no parameter services, one
         # subscription) spun by its own executor thread: each measurement wakes a wait set of
         # one entity, not the dozen services/timers of this node
-        self.hs_node = rclpy.create_node(f"{NS_NODE_NAME}_hs", context=self.context,
+        self.hs_node = rclpy.create_node(f"{c.NS_NODE_NAME}_hs", context=self.context,
                                          start_parameter_services=False)
         self._pub = self.hs_node.create_publisher(c.COMMAND_TYPE, c.COMMAND_TOPIC,
                                                   c.HS_PUBLISHER_QOS)
@@ -246,6 +245,9 @@ class NSNode(Node):
         self.create_subscription(
             c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, self._on_diagnostics, c.DIAGNOSTICS_QOS
         )
+        config = str(self.get_parameter("config").value) or None
+        runtime.warm_up(lambda: _Run("warm-up", 0.44, 2.2, 0.0, load_experiment(config), False),
+                        "NS", self.get_logger())
         self.create_service(Trigger, "~/start", self._on_start)
         self.create_service(Trigger, "~/abort", self._on_abort)
         period = float(self.get_parameter("diagnostics_period").value)
@@ -523,7 +525,7 @@ def main(argv: list[str] | None = None) -> int:
         if node._thread is not None:  # let a running test write its result and report
             node._thread.join(timeout=2.0)
 
-    return runtime.spin_until_shutdown(node, NS_NODE_NAME, finish)
+    return runtime.spin_until_shutdown(node, c.NS_NODE_NAME, finish)
 
 
 if __name__ == "__main__":

@@ -93,6 +93,9 @@ class PSNode(LifecycleNode):
         self.hs_node = rclpy.create_node(f"{c.PS_NODE_NAME}_hs", context=self.context,
                                          start_parameter_services=False)
         self._commander_gid: bytes | None = None  # the sole /hs/command publisher seen
+        if hardware_factory is None and self.get_parameter("hardware").value == "emulator":
+            config = str(self.get_parameter("config").value) or None
+            runtime.warm_up(lambda: _emulator_warm_up(config), "emulator", self.get_logger())
 
         self._diag_pub = self.create_publisher(
             c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, c.DIAGNOSTICS_QOS
@@ -422,6 +425,14 @@ class PSNode(LifecycleNode):
         status = c.diagnostic_status(c.PS_STATUS_NAME, level, message, values,
                                      hardware_id=",".join(self._ids))
         self._diag_pub.publish(c.diagnostic_array([status], self.get_clock().now().to_msg()))
+
+
+def _emulator_warm_up(config: str | None) -> None:
+    """What configure builds for the emulator, once, thrown away (its numba kernels load)."""
+    from sstp_ros.config import load_experiment
+    from sstp_ros.physics.emulator import EmulatedPS
+
+    EmulatedPS.from_config(load_experiment(config))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

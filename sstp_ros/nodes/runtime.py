@@ -42,6 +42,22 @@ def init_process(argv: Sequence[str] | None, prog: str, description: str) -> lis
     return argv
 
 
+def warm_up(work: Callable[[], object], what: str, logger) -> None:
+    """Run `work` on a thread as the node comes up: loading numba's cached kernels (and
+    their registries) takes 0.2-0.6 s on a node's first test, otherwise in the PS's configure
+    or the NS's start, on the way to the first step. Done here, it overlaps the launcher's
+    own start and discovery. A failure is only logged: the same work fails again where it
+    is needed (configure, start), with its clear error."""
+
+    def run() -> None:
+        try:
+            work()
+        except Exception as exc:  # reported by configure/start, where it matters
+            logger.warning(f"{what} warm-up failed: {exc}")
+
+    threading.Thread(target=run, name=f"{what}-warm-up", daemon=True).start()
+
+
 def pause_gc() -> None:
     """For the length of a test: collect once, freeze what exists (never scanned again) and
     stop automatic collection; a full collection of a node process takes milliseconds, which

@@ -38,7 +38,7 @@ from sstp_ros import contract as c
 from sstp_ros.campaign import Campaign, IncompleteRecord, load_campaign, ns_script
 from sstp_ros.config import experiment_at, load_experiment
 from sstp_ros.hs_test import HSTestError, LabClient, PSServoFigures, recorded_streams
-from sstp_ros.nodes.ns_node import NS_NODE_NAME, ms_percentiles
+from sstp_ros.nodes.ns_node import ms_percentiles
 from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
 from sstp_ros.opensees_ns import (
     OpenSeesScript,
@@ -69,7 +69,7 @@ class SupervisorClient(LabClient):
 
         self._set = {
             name: self.node.create_client(SetParameters, f"/{name}/set_parameters")
-            for name in (NS_NODE_NAME, c.PS_NODE_NAME, RECORDER)
+            for name in (c.NS_NODE_NAME, c.PS_NODE_NAME, RECORDER)
         }
         self.split_client = self.node.create_client(Trigger, f"/{RECORDER}/split")
         self._ps_takes_seed: bool | None = None  # unknown until the first test
@@ -289,7 +289,7 @@ class DDSTestRunner:
 
     def configure_ns(self, name: str, point: dict[str, float], result_file: Path) -> None:
         """The built-in NS node's parameters for the test."""
-        self.client.set_parameters(NS_NODE_NAME, {
+        self.client.set_parameters(c.NS_NODE_NAME, {
             "config": str(self._test_experiment(name, point)),
             "vp": point["vp"], "tp": point["tp"], "test_id": name,
             "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,

@@ -19,7 +19,7 @@ from typing import Protocol
 import numpy as np
 from numba import njit
 
-from sstp_ros.config import RestoringConfig
+from sstp_ros.config import RestoringConfig, restoring_kind
 
 
 @dataclass(frozen=True, slots=True)
@@ -246,14 +246,11 @@ def build_restoring(cfgs: Sequence[RestoringConfig], keys: Sequence[str] | None 
     (``specimen.0.hs_model``, ...) name them in errors (an OpenSees material OpenSees refuses).
     """
     keys = list(keys) if keys is not None else [f"specimen.{j}" for j in range(len(cfgs))]
-    kinds = {c.type for c in cfgs}
-    if len(kinds) != 1:
-        raise ValueError(f"PS elements must share one restoring-model type, got {sorted(kinds)}")
+    kind = restoring_kind(cfgs, keys)
 
     def col(get):
         return np.array([get(c) for c in cfgs], dtype=float)
 
-    kind = kinds.pop()
     if kind == "linear":
         return LinearElastic(col(lambda c: c.k))
     if kind == "viscous_damper":
@@ -264,13 +261,9 @@ def build_restoring(cfgs: Sequence[RestoringConfig], keys: Sequence[str] | None 
 
         return OpenSeesMaterial(tuple(cfgs), tuple(keys))
     if kind == "parallel":
-        counts = {len(c.parts) for c in cfgs}
-        if len(counts) != 1:
-            raise ValueError(f"{', '.join(keys)}: parallel specimens of the PS elements must "
-                             "have the same number of parts")
         return Parallel(tuple(
             build_restoring([c.parts[i] for c in cfgs], [f"{k}.parts.{i}" for k in keys])
-            for i in range(counts.pop())))
+            for i in range(len(cfgs[0].parts))))
     return BoucWen(
         A=col(lambda c: c.A),
         beta=col(lambda c: c.beta),

@@ -20,7 +20,7 @@ from reliability_util import TP, VP, WAIT, Observer, experiment, sstp, wait_pids
 from sstp_ros import bag
 from sstp_ros import contract as c
 from sstp_ros.hs_test import LabClient, ros_args
-from sstp_ros.nodes.ns_node import NS_NODE_NAME, STATUS_NAME
+from sstp_ros.nodes.ns_node import STATUS_NAME
 from sstp_ros.processes import NodeSpec, pid_alive, running_nodes, stop_node
 
 PS_STATUS = c.PS_STATUS_NAME
@@ -119,7 +119,7 @@ def test_ns_killed_ps_holds_and_reports_on_diagnostics(ros_env_vars, tmp_path, r
         NodeSpec("ns", [*node, "ns", *ros_args({
             "config": str(cfg), "vp": VP, "tp": TP, "test_id": "ns-kill", "time_scale": 1.0,
             "watchdog_timeout": 2.0, "result_file": str(result_file)})], ros_env_vars,
-            ready_name=NS_NODE_NAME),
+            ready_name=c.NS_NODE_NAME),
         NodeSpec("ps", [*node, "ps", *ros_args({"config": str(cfg), "ns_timeout": ns_timeout,
                                                 "diagnostics_period": 0.2})], ros_env_vars),
     ]
@@ -225,5 +225,5 @@ def test_dead_recorder_in_real_time_is_reported_and_the_test_goes_on(ros_env_var
     assert "recorder process exited" in err
     assert not result["bag_complete"] and "not closed" in result["bag_note"]
     assert result["bag_measurements"] < result["steps"]
-    assert list(result["startup_s"]) == ["launcher", "nodes", "client", "ps_lifecycle",
+    assert list(result["startup_s"]) == ["launcher", "client", "nodes", "ps_lifecycle",
                                          "recorder_match", "ns_match", "first_step", "total"]
