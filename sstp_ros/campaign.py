@@ -31,9 +31,7 @@ from sstp_ros.config import (
 )
 from sstp_ros.errors import InputError
 from sstp_ros.physics.responses import RESPONSE_NAMES
-from sstp_ros.physics.simulate import simulate
-from sstp_ros.protocol import SSTP
-from sstp_ros.protocol.sstp import format_unmet, initial_design_size
+from sstp_ros.protocol.rules import format_unmet, initial_design_size
 
 
 class IncompleteRecord(RuntimeError):
@@ -156,6 +154,8 @@ def noise_seed(campaign_seed: int, test_id: int) -> int:
 
 
 def offline_hs_runner(ecfg: ExperimentConfig, ideal: bool) -> HSRunner:
+    from sstp_ros.physics.simulate import simulate
+
     def run(test_id: int, point: dict[str, float], seed: int) -> dict[str, float]:
         res = simulate(experiment_at(ecfg, point), point["vp"], point["tp"], "hs",
                        ideal=ideal, seed=seed).responses
@@ -165,6 +165,8 @@ def offline_hs_runner(ecfg: ExperimentConfig, ideal: bool) -> HSRunner:
 
 
 def cs_responses(ecfg: ExperimentConfig, point: dict[str, float]) -> dict[str, float]:
+    from sstp_ros.physics.simulate import simulate
+
     res = simulate(experiment_at(ecfg, point), point["vp"], point["tp"], "cs").responses
     return {k: float(v[0]) for k, v in res.items()}
 
@@ -239,6 +241,8 @@ class Campaign:
         #: the parameters of a test point: ("vp", "tp"), or with "gamma_p" (3-D campaign)
         self.parameters = ecfg.bounds.parameters
         self.bounds = np.array(ecfg.bounds.box())
+        from sstp_ros.protocol import SSTP  # the engine: not needed to validate a config
+
         self.sstp = SSTP(
             self.bounds, n_init=p.n_init, seed=p.seed, stopping=p.stopping, tol=p.tol,
             max_tests=p.max_tests, min_tests=p.min_tests, patience=p.patience,

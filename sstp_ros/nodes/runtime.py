@@ -43,11 +43,10 @@ def init_process(argv: Sequence[str] | None, prog: str, description: str) -> lis
 
 
 def warm_up(work: Callable[[], object], what: str, logger) -> None:
-    """Run `work` on a thread as the node comes up: loading numba's cached kernels (and
-    their registries) takes 0.2-0.6 s on a node's first test, otherwise in the PS's configure
-    or the NS's start, on the way to the first step. Done here, it overlaps the launcher's
-    own start and discovery. A failure is only logged: the same work fails again where it
-    is needed (configure, start), with its clear error."""
+    """Run `work` on a thread as the node comes up: what the first test would otherwise
+    wait for (numba's cached kernels: 0.2-0.6 s in the PS's configure and the NS's start; the
+    supervisor's protocol engine) then overlaps the launcher's start and discovery. A
+    failure is only logged: the same work fails again where it is needed, with its error."""
 
     def run() -> None:
         try:

@@ -25,9 +25,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import tempfile
 import time
+from importlib import import_module
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +40,7 @@ from sstp_ros import contract as c
 from sstp_ros.campaign import Campaign, IncompleteRecord, load_campaign, ns_script
 from sstp_ros.config import experiment_at, load_experiment
 from sstp_ros.hs_test import HSTestError, LabClient, PSServoFigures, recorded_streams
-from sstp_ros.nodes.ns_node import ms_percentiles
+from sstp_ros.nodes import runtime
 from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
 from sstp_ros.opensees_ns import (
     OpenSeesScript,
@@ -367,6 +369,8 @@ class OpenSeesTestRunner(DDSTestRunner):
                                      run_dir(self.out_dir, test_id, "hs"), on_start=announce)
         except ScriptFailed as exc:
             return {"ok": False, "reason": str(exc), "step": backend.step}
+        from sstp_ros.nodes.ns_node import ms_percentiles
+
         p50, p99, _ = ms_percentiles(np.asarray(backend.latency_ns))
         return {**result, "step": backend.step, "steps": backend.step,
                 "latency_p50_ms": p50, "latency_p99_ms": p99, "site": site_figures(result)}
@@ -389,10 +393,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mc-cache", default="runs/cache")
     args = p.parse_args(rclpy.utilities.remove_ros_args(argv))
 
-    from sstp_ros.report.campaign_figures import write_campaign_report
-    from sstp_ros.report.mc_map import cached_mc_map
-
     ccfg, ecfg = load_campaign(args.campaign)
+    # the engine (scikit-learn, scipy.stats) and the CS's physics load while the PS is
+    # prepared: the first test waits for them; the report's imports (matplotlib) for the end
+    runtime.warm_up(lambda: [import_module(m) for m in ("sstp_ros.protocol.sstp",
+                                                        "sstp_ros.physics.simulate")],
+                    "protocol", logging.getLogger(NODE_NAME))
     client = SupervisorClient()
     backend: CampaignPsBackend | None = None
     print(c.ready_line(NODE_NAME), flush=True)
@@ -443,6 +449,9 @@ def main(argv: list[str] | None = None) -> int:
         campaign.run(progress)
         runner.view.prepare()  # the final state (live only: no bag is open)
         runner.view.publish()
+        from sstp_ros.report.campaign_figures import write_campaign_report
+        from sstp_ros.report.mc_map import cached_mc_map
+
         summary = write_campaign_report(campaign, cached_mc_map(
             ecfg, ccfg.report.mc_grid, args.mc_cache, scheduler=ccfg.report.scheduler))
         summary["ok"] = True

@@ -1,9 +1,19 @@
-"""ROS-free SSTP engine: Kriging surrogates, normalised expected improvement, the protocol loop."""
+"""ROS-free SSTP engine: Kriging surrogates, normalised expected improvement, the protocol loop.
 
-from .acquisition import log_normalised_ei, maximise_ei
-from .design import sample
-from .kriging import Kriging
-from .sstp import SSTP, ProtocolResult, run_protocol
+Names are loaded on first use (PEP 562): ``sstp_ros.protocol.rules``, which a launcher needs
+to validate a campaign, must not pull scikit-learn and scipy.stats in with the package.
+"""
 
-__all__ = ["SSTP", "Kriging", "ProtocolResult", "log_normalised_ei", "maximise_ei",
-           "run_protocol", "sample"]
+from importlib import import_module
+
+_WHERE = {"SSTP": "sstp", "ProtocolResult": "sstp", "run_protocol": "sstp",
+          "Kriging": "kriging", "log_normalised_ei": "acquisition",
+          "maximise_ei": "acquisition", "sample": "design"}
+
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name: str) -> object:
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(import_module(f"{__name__}.{_WHERE[name]}"), name)

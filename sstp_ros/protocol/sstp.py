@@ -25,22 +25,7 @@ from .design import (
 )
 from .kriging import Kriging
 from .refinement import FineScale, local_steps
-
-STOPPING_RULES = ("evidence", "robust", "paper")
-DESIGNS = ("maximin", "sobol")
-
-#: The acquisition each rule was measured with (docs/protocol.md); an argument left at None
-#: takes its rule's value. "paper" and "robust" keep the published protocol (4 Sobol' tests, EI
-#: over Sobol' candidates, length scales up to 10 box widths); "evidence" starts from a maximin
-#: design over faces and corners, climbs every local maximum of the data and explores.
-RULE_DEFAULTS = {
-    "paper": {"n_init": 4, "design": "sobol", "boundary": False, "explore_every": 0,
-              "polish_every": 0, "theta_max": 10.0, "resolution": None},
-    "robust": {"n_init": 4, "design": "sobol", "boundary": False, "explore_every": 0,
-               "polish_every": 0, "theta_max": 10.0, "resolution": None},
-    "evidence": {"n_init": None, "design": "maximin", "boundary": True, "explore_every": 0,
-                 "polish_every": 2, "theta_max": 1.0, "resolution": 0.1},
-}
+from .rules import DESIGNS, RULE_DEFAULTS, STOPPING_RULES, initial_design_size
 
 
 @dataclass
@@ -64,13 +49,6 @@ class ProtocolResult:
         """Best observed value of every response column and the x where it was observed."""
         return {j: (float(self.Y[i, j]), self.X[i].copy())
                 for j, i in enumerate(np.argmax(self.Y, axis=0))}
-
-
-def initial_design_size(stopping: str, n_init: int | None, d: int) -> int:
-    """The initial design of a rule: `n_init` if given, else the rule's own (paper and
-    robust: 4, as published), else 4 d."""
-    n_init = RULE_DEFAULTS[stopping]["n_init"] if n_init is None else n_init
-    return 4 * d if n_init is None else int(n_init)
 
 
 class SSTP:
@@ -466,12 +444,6 @@ def unmet_conditions(entry: dict) -> list[dict]:
     if not out and entry["evidence_streak"] < lim["patience"]:
         need("patience", entry["evidence_streak"], ">=", lim["patience"])
     return out
-
-
-def format_unmet(unmet: list[dict]) -> str:
-    """One line: `fill 0.29 (needs <= 0.2), gap 0.081 (needs < 0.05)`."""
-    return ", ".join(f"{u['condition']} {u['value']:.3g} (needs {u['holds']} {u['limit']:.3g})"
-                     for u in unmet) or "none"
 
 
 def regret_gap(model: Kriging, domain: np.ndarray, X: np.ndarray, mu_star: float, kappa: float,

@@ -11,12 +11,10 @@ from __future__ import annotations
 import io
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from sstp_ros.physics.responses import RESPONSE_NAMES
 from sstp_ros.protocol.acquisition import log_normalised_ei
 from sstp_ros.protocol.sstp import climb_ei
-from sstp_ros.report.figures import LABELS, SCALE
 
 GRID = 60  # points per axis of the images
 LOG10_EI_FLOOR = -8.0  # colour scale floor of log10(EI/mu*)
@@ -91,6 +89,10 @@ def surrogate_png(name: str, model, bounds: np.ndarray, X: np.ndarray, mu_star: 
     """Kriging mean (left) and log10 of the normalised EI (right) over the (Vp, Tp) box, with
     the tested points (white) and the next test (red star), as PNG bytes. A 3-D campaign's
     plane is the one through the next test's gamma_p (the box's middle when none)."""
+    from matplotlib.figure import Figure  # here: the state alone (every test) needs no plotting
+
+    from sstp_ros.report.figures import LABELS, SCALE
+
     vp = np.linspace(*bounds[0], grid)
     tp = np.linspace(*bounds[1], grid)
     VP, TP = np.meshgrid(vp, tp)
