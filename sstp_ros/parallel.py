@@ -65,8 +65,17 @@ def client(workers: int, scheduler: str | None = None):
         except (OSError, TimeoutError, ValueError) as exc:
             raise InputError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
     else:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", silence_logs=logging.ERROR)
+        import dask
+
+        # forked, as the pool before Dask was, when nothing but this thread runs: the workers
+        # then start with this process's imports instead of importing numpy, numba and the
+        # physics again (2000-sample Monte Carlo on 2 workers, first call: 7.27 s spawned,
+        # 5.96 s forked; the fork pool 5.13 s). With threads of its own, a fork would copy
+        # their locks mid-use: spawned, Dask's default.
+        method = "fork" if threading.active_count() == 1 else "spawn"
+        with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=":0", silence_logs=logging.ERROR)
         _CLIENTS[key] = Client(cluster)
     return _CLIENTS[key]
 
