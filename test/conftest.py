@@ -101,8 +101,11 @@ def _domain_processes(domain: str) -> dict[int, str]:
 
 def _own_pool(cmd: str) -> bool:
     """This process's own worker pool (sstp_ros.parallel's local Dask cluster, kept for the
-    process's life by design), not a node."""
-    return "from multiprocessing." in cmd
+    process's life by design), not a node: spawned workers run multiprocessing's entry
+    point, forked ones this process's own command line."""
+    own = Path("/proc/self/cmdline").read_bytes().replace(b"\0", b" ").decode(
+        errors="replace").strip()
+    return "from multiprocessing." in cmd or cmd == own
 
 
 @pytest.fixture(autouse=True)
