@@ -179,3 +179,51 @@ def test_client_gone_mid_test_ends_it_with_the_bag_complete(ros_env_vars, tmp_pa
     assert (r["step"], r["bag_commands"], r["bag_measurements"]) == (40, 40, 40), r
     assert r["bag_complete"]
     assert "sstp: HS test failed: client" in site.err.read_text()
+
+
+@pytest.mark.ros(limit=180)
+def test_real_time_site_before_an_external_ps_with_the_live_view(ros_env_vars, tmp_path,
+                                                                 started):
+    """Real time (``--time-scale 1``) before a PS node the site did not start (``--ps
+    external --ps-servo``: the shipped ps node, its servo clock pacing), with the live view
+    and a bag: every step commanded, bagged and seen by a viewer, the servo's figures in the
+    result, and the responses of the ideal HS offline (1 %: a stalled servo tick predicts)."""
+    from sstp_ros import contract as c
+    from sstp_ros.live_viewer import HeadlessViewer
+    from sstp_ros.processes import NodeSpec, start_node, stop_node
+
+    vp, tp, duration = 0.45, 1.0, 1.5
+    config = short_config(tmp_path, duration)
+    ps = start_node(NodeSpec("ps", [sys.executable, "-m", "sstp_ros.cli", "node", "ps",
+                                    "--ros-args", "-p", f"config:={config}", "-p", "ideal:=true",
+                                    "-p", "time_scale:=1.0"], ros_env_vars), tmp_path)
+    live, bag = free_port(), tmp_path / "bag"
+    viewer = HeadlessViewer(f"ws://127.0.0.1:{live}", (c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
+    try:
+        viewer.start()
+        site = Site(started, tmp_path, "site", ros_env_vars, "--ps", "external", "--ps-servo",
+                    "--time-scale", "1", "--config", config, "--live", str(live),
+                    "--record", str(bag))
+        steps = round(duration / 0.001)
+        client = run(started, tmp_path, "generic", ps="generic", port=site.port,
+                     config=config, vp=vp, tp=tp, steps=steps)
+        opensees_result(client, tmp_path, "generic")
+        status, r = site.result()
+        assert ps.alive(), ps.log()  # the site leaves a PS it did not start running
+    finally:
+        viewer.stop()
+        stop_node(ps)
+    assert status == 0 and r["ok"], r
+    assert r["step"] == steps and r["time_scale"] == 1.0
+    assert (r["bag_commands"], r["bag_measurements"]) == (steps, steps) and r["bag_complete"]
+    assert r["live"] == f"ws://127.0.0.1:{live}"
+    assert r["servo_ticks"] >= steps, r  # 1 kHz ticks over the test's 1.5 s at least
+    assert viewer.error is None and not viewer.server_errors, viewer.server_errors
+    for topic in (c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC):
+        got = len(viewer.messages[topic])
+        print(f"viewer {topic}: {got} of {steps}; servo predicted "
+              f"{r.get('servo_predicted_ticks')} held {r.get('servo_held_ticks')} ticks")
+        assert got >= 0.99 * steps, topic
+    offline = simulate(load_experiment(config), vp, tp, model="hs", ideal=True).responses
+    for key in ("peak_du", "peak_r", "energy"):
+        assert r[key] == pytest.approx(float(offline[key][0]), rel=0.01), key
