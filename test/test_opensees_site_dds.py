@@ -182,12 +182,13 @@ def test_client_gone_mid_test_ends_it_with_the_bag_complete(ros_env_vars, tmp_pa
 
 
 @pytest.mark.ros(limit=180)
-def test_real_time_site_before_an_external_ps_with_the_live_view(ros_env_vars, tmp_path,
-                                                                 started):
-    """Real time (``--time-scale 1``) before a PS node the site did not start (``--ps
-    external --ps-servo``: the shipped ps node, its servo clock pacing), with the live view
-    and a bag: every step commanded, bagged and seen by a viewer, the servo's figures in the
-    result, and the responses of the ideal HS offline (1 %: a stalled servo tick predicts)."""
+def test_real_time_udp_site_before_an_external_ps_with_the_live_view(ros_env_vars, tmp_path,
+                                                                     started):
+    """A lab's real-time set-up: the element's ``-udp`` variant, real time (``--time-scale
+    1``) before a PS node the site did not start (``--ps external --ps-servo``: the shipped
+    ps node, its servo clock pacing), with the live view and a bag: every step commanded,
+    bagged and seen by a viewer, the servo's figures in the result, and the responses of
+    the ideal HS offline (1 %: a stalled servo tick predicts)."""
     from sstp_ros import contract as c
     from sstp_ros.live_viewer import HeadlessViewer
     from sstp_ros.processes import NodeSpec, start_node, stop_node
@@ -201,11 +202,11 @@ def test_real_time_site_before_an_external_ps_with_the_live_view(ros_env_vars, t
     viewer = HeadlessViewer(f"ws://127.0.0.1:{live}", (c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
     try:
         viewer.start()
-        site = Site(started, tmp_path, "site", ros_env_vars, "--ps", "external", "--ps-servo",
-                    "--time-scale", "1", "--config", config, "--live", str(live),
+        site = Site(started, tmp_path, "site", ros_env_vars, "--udp", "--ps", "external",
+                    "--ps-servo", "--time-scale", "1", "--config", config, "--live", str(live),
                     "--record", str(bag))
         steps = round(duration / 0.001)
-        client = run(started, tmp_path, "generic", ps="generic", port=site.port,
+        client = run(started, tmp_path, "generic", ps="generic", port=site.port, udp=True,
                      config=config, vp=vp, tp=tp, steps=steps)
         opensees_result(client, tmp_path, "generic")
         status, r = site.result()
