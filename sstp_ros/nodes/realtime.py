@@ -66,6 +66,18 @@ def lower_main_thread() -> None:
         _note(f"main thread kept FIFO {prio} ({exc})")
 
 
+def normal_thread() -> None:
+    """Run the calling thread under normal scheduling on every CPU of the machine: for
+    background work of a node whose threads inherited SCHED_FIFO and one CPU."""
+    if not APPLIED:
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # 0 = this thread
+        os.sched_setaffinity(0, range(os.cpu_count() or 1))
+    except OSError as exc:
+        _note(f"background thread kept the node's scheduling ({exc})")
+
+
 def raise_this_thread() -> None:
     """Run the calling thread at the process's configured SCHED_FIFO priority.
 

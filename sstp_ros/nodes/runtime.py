@@ -46,9 +46,13 @@ def warm_up(work: Callable[[], object], what: str, logger) -> None:
     """Run `work` on a thread as the node comes up: what the first test would otherwise
     wait for (numba's cached kernels: 0.2-0.6 s in the PS's configure and the NS's start; the
     supervisor's protocol engine) then overlaps the launcher's start and discovery. A
-    failure is only logged: the same work fails again where it is needed, with its error."""
+    failure is only logged: the same work fails again where it is needed, with its error.
+    The thread runs at normal priority on any CPU (:func:`realtime.normal_thread`), not at
+    the loop's SCHED_FIFO priority on its CPU, where it would hold off the node's DDS threads
+    and its main thread (one priority lower) for as long as it computes."""
 
     def run() -> None:
+        realtime.normal_thread()
         try:
             work()
         except Exception as exc:  # reported by configure/start, where it matters
