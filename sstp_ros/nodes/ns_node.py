@@ -246,8 +246,7 @@ class NSNode(Node):
             c.DiagnosticArray, c.DIAGNOSTICS_TOPIC, self._on_diagnostics, c.DIAGNOSTICS_QOS
         )
         config = str(self.get_parameter("config").value) or None
-        runtime.warm_up(lambda: _Run("warm-up", 0.44, 2.2, 0.0, load_experiment(config), False),
-                        "NS", self.get_logger())
+        runtime.warm_up(lambda: _warm_up_run(load_experiment(config)), "NS", self.get_logger())
         self.create_service(Trigger, "~/start", self._on_start)
         self.create_service(Trigger, "~/abort", self._on_abort)
         period = float(self.get_parameter("diagnostics_period").value)
@@ -513,6 +512,13 @@ class NSNode(Node):
         status = c.diagnostic_status(STATUS_NAME, level, message, values,
                                      hardware_id=",".join(run.ids) if run else "")
         self._diag_pub.publish(c.diagnostic_array([status], self.get_clock().now().to_msg()))
+
+
+def _warm_up_run(cfg: ExperimentConfig) -> None:
+    """A test built and thrown away (its numba kernels load), at the middle of the config's
+    bounds: a point every config accepts."""
+    vp, tp = (sum(cfg.bounds.vp) / 2, sum(cfg.bounds.tp) / 2)
+    _Run("warm-up", vp, tp, 0.0, cfg, False)
 
 
 def main(argv: list[str] | None = None) -> int:
