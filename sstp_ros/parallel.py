@@ -72,8 +72,11 @@ def client(workers: int, scheduler: str | None = None):
         # physics again (2000-sample Monte Carlo on 2 workers, first call: 7.27 s spawned,
         # 5.96 s forked; the fork pool 5.13 s). With threads of its own, a fork would copy
         # their locks mid-use: spawned, Dask's default.
+        # The workers' statistical profiler (a stack sample every 10 ms, for a dashboard no
+        # one opens on a local cluster) costs them ~2 % of their CPU.
         method = "fork" if threading.active_count() == 1 else "spawn"
-        with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+        with dask.config.set({"distributed.worker.multiprocessing-method": method,
+                              "distributed.worker.profile.enabled": False}):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=":0", silence_logs=logging.ERROR)
         _CLIENTS[key] = Client(cluster)
