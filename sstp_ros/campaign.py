@@ -67,7 +67,7 @@ class ProtocolConfig(StrictModel):
     kappa: Annotated[float, Field(gt=0)] = 2.0  # evidence: UCB/LCB = mu +- kappa sigma
     loo_z: Annotated[float, Field(gt=0)] = 3.0  # evidence: bound on |LOO residual| / LOO std
     fill_tol: Annotated[float, Field(gt=0)] | None = None  # evidence: fill distance, unit box
-    design: Literal["maximin", "sobol"] | None = None  # initial design (evidence: maximin)
+    design: Literal["maximin", "minimax", "sobol"] | None = None  # evidence default: maximin
     boundary: bool | None = None  # corners and faces in the candidate set
     explore_every: Annotated[int, Field(ge=0)] | None = None  # every k-th test: farthest point
     polish_every: Annotated[int, Field(ge=0)] | None = None  # EI spent: every k-th still EI

@@ -70,19 +70,22 @@ def test_resume_gives_the_same_decisions():
         assert a["evidence_streak"] == b["evidence_streak"] and a["stop"] == b["stop"]
 
 
-def test_initial_design_is_maximin_over_faces_and_corners():
-    """The evidence rule's initial design reaches the faces (Sobol' points never do) and
-    leaves no region of the box farther from a test than the published Sobol' design."""
+def test_initial_designs_reach_the_faces_or_cover_the_box():
+    """The maximin design reaches the faces (Sobol' points never do); the minimax design
+    covers the box: 8 points leave no point of it farther than 0.27 from a test (the optimal
+    covering of a square by 8 discs: 0.2603), less than the evidence rule's fill_tol of 0.3,
+    where 8 maximin or Sobol' points leave 0.33-0.5."""
     grid = np.array(np.meshgrid(np.linspace(0, 1, 41), np.linspace(0, 1, 41))).reshape(2, -1).T
     grid = BOX[:, 0] + grid * np.ptp(BOX, axis=1)
     fills = {}
-    for kind in ("maximin", "sobol"):
+    for kind in ("maximin", "minimax", "sobol"):
         design = SSTP(BOX, seed=0, design=kind).initial_design()
         assert design.shape == (8, 2)
+        assert np.all((design >= BOX[:, 0]) & (design <= BOX[:, 1]))
         fills[kind] = nearest_tested(grid, design, BOX)[0].max()
         on_face = np.isclose(design, BOX[:, 0]) | np.isclose(design, BOX[:, 1])
         assert on_face.any(axis=1).sum() >= (4 if kind == "maximin" else 0)
-    assert fills["maximin"] < fills["sobol"]
+    assert fills["minimax"] < 0.27 < 0.3 < fills["maximin"] < fills["sobol"]
 
 
 def test_data_local_maxima():

@@ -397,6 +397,7 @@ def main(argv: list[str] | None = None) -> int:
     # the engine (scikit-learn, scipy.stats) and the CS's physics load while the PS is
     # prepared: the first test waits for them; the report's imports (matplotlib) for the end
     runtime.warm_up(lambda: [import_module(m) for m in ("sstp_ros.protocol.sstp",
+                                                        "sklearn.cluster",  # minimax design
                                                         "sstp_ros.physics.simulate")],
                     "protocol", logging.getLogger(NODE_NAME))
     client = SupervisorClient()

@@ -61,9 +61,9 @@ def sample(n: int, bounds: np.ndarray, method: str = "sobol", seed: Seed = None)
 def nearest(U: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distance from every row of U to its nearest row of E (both in the unit box), and that
     row's index: the one measure of "how far from a test" the protocol uses."""
-    dist = np.sqrt(((U[:, None, :] - E[None, :, :]) ** 2).sum(axis=-1))
-    owner = np.argmin(dist, axis=1)
-    return dist[np.arange(len(U)), owner], owner
+    d2 = ((U[:, None, :] - E[None, :, :]) ** 2).sum(axis=-1)
+    owner = np.argmin(d2, axis=1)
+    return np.sqrt(d2[np.arange(len(U)), owner]), owner  # sqrt is monotonic: the same bits
 
 
 def nearest_tested(points: np.ndarray, X: np.ndarray, bounds: np.ndarray
@@ -86,3 +86,32 @@ def maximin_design(first: np.ndarray, candidates: np.ndarray, n: int, bounds: np
         design.append(candidates[int(np.argmax(dist))])
         dist = np.minimum(dist, nearest_tested(candidates, design[-1][None], bounds)[0])
     return np.array(design)
+
+
+def minimax_design(candidates: np.ndarray, n: int, bounds: np.ndarray, seed: Seed = None,
+                   iterations: int = 100) -> np.ndarray:
+    """n points of the box whose fill distance over `candidates` is as small as found.
+
+    The fill distance is what the evidence rule asks of the tests, and a maximin design,
+    which pushes its points onto the faces, is poor at it: 8 maximin points leave 0.33-0.39
+    of the unit square uncovered, 8 minimax points 0.26 (the optimal covering of a square by 8
+    discs has radius 0.2603). Start: the k-means centres of the candidates (a centroidal
+    Voronoi design); then each centre steps 1 / (k + 2) toward the farthest candidate of its
+    Voronoi cell (Badoiu & Clarkson's minimum-enclosing-ball iteration), keeping the best.
+    """
+    from sklearn.cluster import KMeans
+
+    b = as_bounds(bounds)
+    U = to_unit(candidates, b)
+    rng = np.random.default_rng(seed)
+    C = KMeans(n, n_init=1, random_state=int(rng.integers(2**31))).fit(U).cluster_centers_
+    best, best_fill = C.copy(), np.inf
+    for k in range(iterations):
+        dist, owner = nearest(U, C)
+        if dist.max() < best_fill:
+            best, best_fill = C.copy(), dist.max()
+        for i in range(n):
+            cell = np.flatnonzero(owner == i)
+            if cell.size:
+                C[i] += (U[cell[np.argmax(dist[cell])]] - C[i]) / (k + 2)
+    return from_unit(best, b)

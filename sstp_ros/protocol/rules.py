@@ -5,7 +5,7 @@ scipy.stats: a second of a launcher's start)."""
 from __future__ import annotations
 
 STOPPING_RULES = ("evidence", "robust", "paper")
-DESIGNS = ("maximin", "sobol")
+DESIGNS = ("maximin", "minimax", "sobol")
 
 #: The acquisition each rule was measured with (docs/protocol.md); an argument left at None
 #: takes its rule's value. "paper" and "robust" keep the published protocol (4 Sobol' tests, EI

@@ -19,6 +19,7 @@ from .design import (
     as_bounds,
     from_unit,
     maximin_design,
+    minimax_design,
     nearest_tested,
     sample,
     sample_unit,
@@ -83,8 +84,8 @@ class SSTP:
     fill_tol : bound on the fill distance (unit box) of the tests over S (default 0.15 d: 0.3
         for (Vp, Tp), 0.45 in 3-D, which a maximin design meets with 14 and 19 tests; the
         previous 0.1 sqrt(2 d) took ~49 tests in 2-D, more than the budget).
-    design : the initial design, "maximin" (evidence) or "sobol" (paper, robust); see
-        `initial_design`.
+    design : the initial design, "maximin" (evidence), "sobol" (paper, robust) or "minimax";
+        see `initial_design`.
     boundary : add the 2^d corners and points on the 2 d faces to the candidate set S.
     explore_every : every k-th iteration after the initial design tests the candidate farthest
         from every tested point (unit box) instead of the EI maximiser (0: never).
@@ -200,14 +201,21 @@ class SSTP:
         over the candidate set (with its corners and faces if `boundary`), from the first
         Sobol' point. Sobol' points never lie on a face, and 8 of them in 2-D leave parts of
         the faces 0.2-0.5 from any test (docs/protocol.md has what that costs on the decoy
-        family).
+        family). "minimax": the design of smallest fill distance found over the candidates
+        (`minimax_design`): it meets the evidence rule's fill_tol with the design alone (8
+        points: 0.26 in 2-D), where maximin needs ~14 tests; fewer tests on a smooth response,
+        fewer decoys found (docs/protocol.md).
         """
         if self._design is None:
             seed = np.random.SeedSequence(self.seed)
-            self._design = (sample(self.n_init, self.bounds, "sobol", seed=seed)
-                            if self.design == "sobol" else maximin_design(
-                                sample(1, self.bounds, "sobol", seed=seed)[0],
-                                self.candidates(0), self.n_init, self.bounds))
+            if self.design == "sobol":
+                self._design = sample(self.n_init, self.bounds, "sobol", seed=seed)
+            elif self.design == "minimax":
+                self._design = minimax_design(self.candidates(0), self.n_init, self.bounds,
+                                              seed=seed)
+            else:
+                self._design = maximin_design(sample(1, self.bounds, "sobol", seed=seed)[0],
+                                              self.candidates(0), self.n_init, self.bounds)
         return self._design
 
     def candidates(self, n: int) -> np.ndarray:
