@@ -10,7 +10,10 @@ in the same run (sstp_ros.udp_floor: the floor of any first step) and the load a
 commit) alternately, for an A/B under the same load. Figures, never assertions; the issue's
 target is ``total`` <= 2 s.
 
-    python bench/startup.py [--repeats 3] [--duration 1] [--base DIR]
+    python bench/startup.py [--repeats 3] [--duration 1] [--base DIR] [--campaign]
+
+``--campaign``: the same for the first test of a two-test DDS campaign (``sstp campaign
+--json``, always recorded), whose ``startup_s`` ends at that test's first step.
 """
 
 from __future__ import annotations
@@ -44,11 +47,30 @@ def short_experiment(directory: Path, duration: float) -> Path:
     return path
 
 
+def short_campaign(directory: Path, experiment: Path) -> Path:
+    """Verification #2 cut to its first two tests on the short experiment: the campaign's
+    start-up (its fourth process, the supervisor, and the protocol's first decision)."""
+    data = yaml.safe_load((ROOT / "config" / "verification2.yaml").read_text())
+    data["experiment"] = str(experiment)
+    data["protocol"].update(n_init=2, min_tests=2, max_tests=2)
+    data["report"]["mc_grid"] = 5  # the smallest a config allows
+    path = directory / "campaign.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 def run_once(config: Path, mode: list[str], record: Path | None, code: Path = ROOT) -> dict:
-    argv = [sys.executable, "-m", "sstp_ros.cli", "hs-test", "--json", "--config", str(config),
-            "--vp", "0.44", "--tp", "2.2", *mode]
-    if record is not None:
-        argv += ["--record", str(record)]
+    """One ``hs-test`` (``record``: its bag directory), or one DDS campaign of ``config``
+    when it is a campaign (``record``: its out directory)."""
+    if config.name == "campaign.yaml":
+        argv = [sys.executable, "-m", "sstp_ros.cli", "campaign", "--json", "--config",
+                str(config), "--out", str(record), "--mc-cache", str(record.parent / "mc"),
+                *mode]
+    else:
+        argv = [sys.executable, "-m", "sstp_ros.cli", "hs-test", "--json", "--config",
+                str(config), "--vp", "0.44", "--tp", "2.2", *mode]
+        if record is not None:
+            argv += ["--record", str(record)]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.monotonic()
     proc = subprocess.run(argv, capture_output=True, text=True, timeout=300, cwd=code,
@@ -74,8 +96,9 @@ def line(got: dict, rtt_ms: float) -> str:
     text = (f"command wall {got['wall_s']:5.2f} s cpu {got['cpu_s']:5.2f} s | load "
             f"{os.getloadavg()[0]:5.2f}")
     if phases:
-        text += (f" | startup total {phases['total']:5.2f} s: {parts} | first step = "
-                 f"{phases['first_step'] * 1e3 / rtt_ms:.0f} x bare RTT")
+        text += f" | startup total {phases['total']:5.2f} s: {parts}"
+        if "first_step" in phases:  # a campaign's first test reports no separate first step
+            text += f" | first step = {phases['first_step'] * 1e3 / rtt_ms:.0f} x bare RTT"
     if got.get("bag_complete") is not None:
         text += f" | bag_complete {got['bag_complete']}"
     if "error" in got:
@@ -88,6 +111,8 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--duration", type=float, default=1.0, help="simulated s per test")
     p.add_argument("--base", type=Path, help="another checkout to run alternately (A/B)")
+    p.add_argument("--campaign", action="store_true",
+                   help="the first test of a two-test DDS campaign (recorded) instead")
     args = p.parse_args()
     floor = udp_floor(1000.0, 2.0)
     rtt_ms = floor["floor_rtt_p50_ms"]
@@ -96,9 +121,13 @@ def main() -> int:
     checkouts = {"this": ROOT, **({"base": args.base.resolve()} if args.base else {})}
     with tempfile.TemporaryDirectory(prefix="sstp-startup-") as tmp:
         config = short_experiment(Path(tmp), args.duration)
+        if args.campaign:
+            config = short_campaign(Path(tmp), config)
         for name, mode in MODES.items():
-            for recorded in (False, True):
-                kind = f"{name:9s} {'recorded' if recorded else 'unrecorded':10s}"
+            for recorded in ((True,) if args.campaign else (False, True)):
+                what = "campaign" if args.campaign else ("recorded" if recorded
+                                                         else "unrecorded")
+                kind = f"{name:9s} {what:10s}"
                 seen: dict[str, list[dict]] = {key: [] for key in checkouts}
                 for k in range(args.repeats):
                     for key, code in checkouts.items():

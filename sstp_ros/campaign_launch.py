@@ -141,8 +141,9 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     summary = json.loads(summary_path.read_text())
     summary["campaign_wall_s"] = summary.pop("wall_s", None)  # HS tests + CS + protocol
     summary["wall_s"] = time.perf_counter() - start  # everything, node start-up included
-    first_step = summary.pop("first_step_monotonic_s", None)
-    if first_step:  # the supervisor's start, the CS and protocol, the first test's start-up
-        phases.mark("first_test", first_step)
+    marks = summary.pop("startup_monotonic_s", None) or {}
+    if "first_step" in marks:  # the supervisor's preparation and its first test's start-up
+        for name, at in marks.items():
+            phases.mark(name, at)
         summary["startup_s"] = phases.result()
     return summary

@@ -5,7 +5,11 @@ the order they happen: ``launcher`` (interpreter, imports, validation: from the 
 start, read from /proc), ``nodes`` (the node processes up), ``client``, ``ps_lifecycle``,
 ``recorder_match`` / ``live_match``, ``ns_match`` (start service -> the NS's first command,
 its wait for the PS's endpoints) and ``first_step`` (first command -> its measurement: the
-first round trip, in real time the servo's warm-up). ``total`` is their sum. Clocks are
+first round trip, in real time the servo's warm-up). A campaign's first test has
+``launcher``, ``nodes``, then the supervisor's ``ps_lifecycle`` and ``recorder_match``,
+``protocol`` (the engine's first decision), ``test_setup`` (the NS's parameters, the PS's
+seed and activation, the bag's split), ``ns_match`` and ``first_step``. ``total`` is their
+sum. Clocks are
 CLOCK_MONOTONIC, shared by every process of the machine, so a node's instants (the NS's
 ``start_monotonic_s`` and ``first_step_monotonic_s``) are parts of the same timeline.
 """
@@ -33,8 +37,9 @@ class StartupPhases:
         self.parts: dict[str, float] = {}
 
     def mark(self, name: str, at: float | None = None) -> None:
-        """Part `name` ends now (or at `at`, a CLOCK_MONOTONIC instant of any process)."""
-        at = time.monotonic() if at is None else at
+        """Part `name` ends now (or at `at`, a CLOCK_MONOTONIC instant of any process); a
+        part another process ended before the previous mark (they overlapped) counts 0."""
+        at = max(time.monotonic() if at is None else at, self._last)
         self.parts[name] = round(at - self._last, 4)
         self._last = at
 

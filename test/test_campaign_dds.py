@@ -61,8 +61,11 @@ def test_campaign_over_dds_completes_and_reports(finished):
     assert set(summary["maxima"]) == {"peak_du", "peak_r", "energy"}
     assert summary["wall_s"] > 0
     # from the command to the first step of the first test, in parts, in order
-    assert list(summary["startup_s"]) == ["launcher", "nodes", "first_test", "total"]
-    assert min(summary["startup_s"].values()) >= 0
+    phases = summary["startup_s"]
+    assert list(phases) == ["launcher", "nodes", "ps_lifecycle", "recorder_match", "protocol",
+                            "test_setup", "ns_match", "first_step", "total"]
+    assert min(phases.values()) >= 0 and phases["first_step"] > 0
+    assert abs(phases["total"] - sum(v for k, v in phases.items() if k != "total")) < 1e-3
     assert (out / "summary.md").exists() and (out / "figure5_convergence.png").exists()
     assert stderr.count("test ") >= 6  # a progress line per test
 

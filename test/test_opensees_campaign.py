@@ -175,10 +175,11 @@ def test_a_script_that_fails_before_connecting_fails_the_test_with_its_last_line
 
 def test_the_campaign_path_imports_neither_openseespy_nor_ros():
     """openseespy is the script's (through sstp_ros.opensees_lib); the offline campaign, the
-    runner and the numerical specimen stay ROS-free; the supervisor imports no openseespy."""
+    runner and the numerical specimen stay ROS-free; the supervisor and its OpenSees-NS runner
+    import no openseespy."""
     code = ("import sys, sstp_ros.campaign, sstp_ros.opensees_ns, sstp_ros.site.specimen; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('rclpy', 'openseespy'))); "
-            "import sstp_ros.nodes.supervisor; "
+            "import sstp_ros.nodes.supervisor, sstp_ros.nodes.supervisor_opensees; "
             "print(sorted(m for m in sys.modules if m.startswith('openseespy')))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True, check=True).stdout

@@ -18,7 +18,8 @@ configures it.
 
 With ``ns.opensees`` in the campaign (docs/opensees_campaign.md) there is no NS node: per test
 the supervisor runs the lab's OpenSees script against a site whose backend is the PS over DDS
-(:class:`OpenSeesTestRunner`), and its CS against a site on the numerical specimen.
+(``supervisor_opensees``, imported by such campaigns only), and its CS against a site on
+the numerical specimen.
 """
 
 from __future__ import annotations
@@ -42,16 +43,7 @@ from sstp_ros.config import experiment_at, load_experiment
 from sstp_ros.hs_test import HSTestError, LabClient, PSServoFigures, recorded_streams
 from sstp_ros.nodes import runtime
 from sstp_ros.nodes.recorder import NODE_NAME as RECORDER
-from sstp_ros.opensees_ns import (
-    OpenSeesScript,
-    ScriptFailed,
-    offline_runners,
-    run_dir,
-    run_script_test,
-    site_figures,
-)
 from sstp_ros.physics.responses import RESPONSE_NAMES, responses_from_history
-from sstp_ros.site.dds import DdsPsBackend
 
 NODE_NAME = "supervisor"
 RESTART_REQUEST = "restart_ps"  # file in the campaign directory the launcher watches
@@ -228,12 +220,15 @@ class DDSTestRunner:
         self.dt_ns = dt_ns
         self.limit = 60.0 + 0.01 * n_steps * (1 + time_scale)
         self.view: CampaignView | None = None  # set once the campaign exists
-        #: CLOCK_MONOTONIC of the first step of this process's first test (start-up's end)
-        self.first_step_monotonic_s: float | None = None
+        #: CLOCK_MONOTONIC marks of the first test's start-up, in order (sstp_ros.startup)
+        self.startup: dict[str, float] = {}
         self._tmp = Path(tempfile.mkdtemp(prefix="sstp-supervisor-"))
 
     def __call__(self, test_id: int, point: dict[str, float], seed: int) -> dict:
         client = self.client
+        first = "first_step" not in self.startup  # until a test's first step is seen
+        if first:
+            self.startup["protocol"] = time.monotonic()
         bag_rel = Path("bags") / f"test_{test_id:03d}"
         bag_dir = self.out_dir / bag_rel
         if bag_dir.exists():  # a test interrupted before it was recorded in campaign.json
@@ -254,9 +249,12 @@ class DDSTestRunner:
         self.servo.values.clear()  # counters restart with each activation
         try:
             since_ns = time.time_ns()
+            if first:
+                self.startup["test_setup"] = time.monotonic()
             result = self.run_ns(test_id, name, point, result_file)
-            self.first_step_monotonic_s = (self.first_step_monotonic_s
-                                           or result.get("first_step_monotonic_s"))
+            if first and result.get("first_step_monotonic_s"):
+                self.startup["ns_match"] = result["start_monotonic_s"]
+                self.startup["first_step"] = result["first_step_monotonic_s"]
         finally:
             client.deactivate_ps()
             if self.ps_paced:  # the deactivation's report has the test's servo totals
@@ -335,47 +333,6 @@ class DDSTestRunner:
         return json.loads(path.read_text())
 
 
-class CampaignPsBackend(DdsPsBackend):
-    """The DDS site's backend for a whole campaign: one command publisher (the recorder
-    matches it once, before the first test), its test state restarted per test."""
-
-    def begin(self, test_id: str) -> None:
-        self.test_id, self.step, self.trip, self.recorder_note = test_id, 0, "", ""
-        self._recorded_ns, self._answer, self.latency_ns = 0, None, []
-
-
-class OpenSeesTestRunner(DDSTestRunner):
-    """The HS of an OpenSees-NS campaign: the lab's script (``ns.opensees``) against a site
-    whose backend is the PS over DDS; recorded, checked and retried as a built-in NS test."""
-
-    def __init__(self, client: SupervisorClient, backend: CampaignPsBackend,
-                 script: OpenSeesScript, ecfg, **kwargs) -> None:
-        super().__init__(client, **kwargs)
-        self.backend, self.script, self.ecfg = backend, script, ecfg
-
-    def configure_ns(self, name: str, point: dict[str, float], result_file: Path) -> None:
-        self.backend.begin(name)
-
-    def run_ns(self, test_id: int, name: str, point: dict[str, float],
-               result_file: Path) -> dict:
-        backend = self.backend
-
-        def announce(peer: str) -> None:
-            backend.announce(self.ecfg, self.time_scale, peer)
-
-        try:
-            result = run_script_test(self.script, experiment_at(self.ecfg, point), point["vp"],
-                                     point["tp"], backend,
-                                     run_dir(self.out_dir, test_id, "hs"), on_start=announce)
-        except ScriptFailed as exc:
-            return {"ok": False, "reason": str(exc), "step": backend.step}
-        from sstp_ros.nodes.ns_node import ms_percentiles
-
-        p50, p99, _ = ms_percentiles(np.asarray(backend.latency_ns))
-        return {**result, "step": backend.step, "steps": backend.step,
-                "latency_p50_ms": p50, "latency_p99_ms": p99, "site": site_figures(result)}
-
-
 def main(argv: list[str] | None = None) -> int:
     """Run one campaign to its end (or failure) and exit; prints a readiness line first."""
     import rclpy.utilities
@@ -396,18 +353,20 @@ def main(argv: list[str] | None = None) -> int:
     ccfg, ecfg = load_campaign(args.campaign)
     # the engine (scikit-learn, scipy.stats) and the CS's physics load while the PS is
     # prepared: the first test waits for them; the report's imports (matplotlib) for the end
-    runtime.warm_up(lambda: [import_module(m) for m in ("sstp_ros.protocol.sstp",
-                                                        "sklearn.cluster",  # minimax design
-                                                        "sstp_ros.physics.simulate")],
+    modules = ["sstp_ros.protocol.sstp", *(["sklearn.cluster"]  # its k-means
+                                           if ccfg.protocol.design == "minimax" else []),
+               "sstp_ros.physics.simulate"]  # the first decision's modules first
+    runtime.warm_up(lambda: [import_module(m) for m in modules],
                     "protocol", logging.getLogger(NODE_NAME))
     client = SupervisorClient()
-    backend: CampaignPsBackend | None = None
+    backend = None  # an OpenSees-NS campaign's site backend, closed at the end
     print(c.ready_line(NODE_NAME), flush=True)
     try:
         # configured once: the PS's measurement publisher then lives as long as the campaign,
         # and the recorder is subscribed to both HS streams before the first test
         client.prepare_ps()
         client.deactivate_ps()
+        startup = {"ps_lifecycle": time.monotonic()}
         n_steps = round(ecfg.simulation.duration / ecfg.simulation.dt)
         common = dict(experiment=Path(args.experiment).resolve(), out_dir=args.out,
                       time_scale=args.time_scale, watchdog_timeout=args.watchdog_timeout,
@@ -417,6 +376,13 @@ def main(argv: list[str] | None = None) -> int:
         if ccfg.ns is None:
             runner = DDSTestRunner(client, **common)
         else:  # the command publisher is the site's: it must exist before the recorder waits
+            from sstp_ros.nodes.supervisor_opensees import (
+                CampaignPsBackend,
+                OpenSeesScript,
+                OpenSeesTestRunner,
+                offline_runners,
+            )
+
             script = OpenSeesScript(ns_script(ccfg, args.campaign), ccfg.ns.timeout)
             backend = CampaignPsBackend(
                 client.context, ecfg, "", args.watchdog_timeout,
@@ -425,6 +391,7 @@ def main(argv: list[str] | None = None) -> int:
             runner = OpenSeesTestRunner(client, backend, script, ecfg, **common)
             _, cs_runner = offline_runners(script, ecfg, ccfg.hs.ideal, args.out)
         client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
+        startup["recorder_match"] = time.monotonic()
 
         def retry(test_id: int, attempt: int, reason: str) -> None:
             print(f"supervisor: test {test_id} attempt {attempt} failed: {reason}; retrying",
@@ -456,7 +423,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = write_campaign_report(campaign, cached_mc_map(
             ecfg, ccfg.report.mc_grid, args.mc_cache, scheduler=ccfg.report.scheduler))
         summary["ok"] = True
-        summary["first_step_monotonic_s"] = runner.first_step_monotonic_s
+        summary["startup_monotonic_s"] = {**startup, **runner.startup}
         client.publish_status({"state": "done", "n_tests": summary["n_tests"]}, message="done")
     except HSTestError as exc:
         summary = {"ok": False, "reason": str(exc)}
