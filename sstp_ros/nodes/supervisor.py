@@ -353,10 +353,8 @@ def main(argv: list[str] | None = None) -> int:
     ccfg, ecfg = load_campaign(args.campaign)
     # the engine (scikit-learn, scipy.stats) and the CS's physics load while the PS is
     # prepared: the first test waits for them; the report's imports (matplotlib) for the end
-    modules = ["sstp_ros.protocol.sstp", *(["sklearn.cluster"]  # its k-means
-                                           if ccfg.protocol.design == "minimax" else []),
-               "sstp_ros.physics.simulate"]  # the first decision's modules first
-    runtime.warm_up(lambda: [import_module(m) for m in modules],
+    runtime.warm_up(lambda: [import_module(m) for m in ("sstp_ros.protocol.sstp",
+                                                        "sstp_ros.physics.simulate")],
                     "protocol", logging.getLogger(NODE_NAME))
     client = SupervisorClient()
     backend = None  # an OpenSees-NS campaign's site backend, closed at the end

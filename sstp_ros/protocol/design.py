@@ -88,30 +88,31 @@ def maximin_design(first: np.ndarray, candidates: np.ndarray, n: int, bounds: np
     return np.array(design)
 
 
-def minimax_design(candidates: np.ndarray, n: int, bounds: np.ndarray, seed: Seed = None,
+def minimax_design(first: np.ndarray, candidates: np.ndarray, n: int, bounds: np.ndarray,
                    iterations: int = 100) -> np.ndarray:
     """n points of the box whose fill distance over `candidates` is as small as found.
 
     The fill distance is what the evidence rule asks of the tests, and a maximin design,
-    which pushes its points onto the faces, is poor at it: 8 maximin points leave 0.33-0.39
-    of the unit square uncovered, 8 minimax points 0.26 (the optimal covering of a square by 8
-    discs has radius 0.2603). Start: the k-means centres of the candidates (a centroidal
-    Voronoi design); then each centre steps 1 / (k + 2) toward the farthest candidate of its
-    Voronoi cell (Badoiu & Clarkson's minimum-enclosing-ball iteration), keeping the best.
+    which pushes its points onto the faces, is poor at it: 8 maximin points leave 0.33-0.49
+    of the unit square uncovered, 8 minimax points 0.26 (the optimal covering of a square by
+    8 discs has radius 0.2603). Two starts, the maximin design from `first` over the
+    candidates and the same over the candidates drawn a tenth toward the centre (off the
+    faces); from each, every point steps 1 / (k + 2) toward the farthest candidate of its
+    Voronoi cell (Badoiu & Clarkson's minimum-enclosing-ball iteration); the best design seen
+    is kept. Plain numpy in a fixed order: the same bits on every machine, as a resumed
+    campaign needs.
     """
-    from sklearn.cluster import KMeans
-
     b = as_bounds(bounds)
-    U = to_unit(candidates, b)
-    rng = np.random.default_rng(seed)
-    C = KMeans(n, n_init=1, random_state=int(rng.integers(2**31))).fit(U).cluster_centers_
-    best, best_fill = C.copy(), np.inf
-    for k in range(iterations):
-        dist, owner = nearest(U, C)
-        if dist.max() < best_fill:
-            best, best_fill = C.copy(), dist.max()
-        for i in range(n):
-            cell = np.flatnonzero(owner == i)
-            if cell.size:
-                C[i] += (U[cell[np.argmax(dist[cell])]] - C[i]) / (k + 2)
+    U, u0, unit = to_unit(candidates, b), to_unit(first, b)[0], np.array([[0.0, 1.0]] * len(b))
+    best, best_fill = U[:n], np.inf
+    for shrink in (1.0, 0.8):
+        C = maximin_design(0.5 + shrink * (u0 - 0.5), 0.5 + shrink * (U - 0.5), n, unit)
+        for k in range(iterations):
+            dist, owner = nearest(U, C)
+            if dist.max() < best_fill:
+                best, best_fill = C.copy(), dist.max()
+            for i in range(n):
+                cell = np.flatnonzero(owner == i)
+                if cell.size:
+                    C[i] += (U[cell[np.argmax(dist[cell])]] - C[i]) / (k + 2)
     return from_unit(best, b)

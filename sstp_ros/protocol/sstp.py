@@ -210,12 +210,10 @@ class SSTP:
             seed = np.random.SeedSequence(self.seed)
             if self.design == "sobol":
                 self._design = sample(self.n_init, self.bounds, "sobol", seed=seed)
-            elif self.design == "minimax":
-                self._design = minimax_design(self.candidates(0), self.n_init, self.bounds,
-                                              seed=seed)
             else:
-                self._design = maximin_design(sample(1, self.bounds, "sobol", seed=seed)[0],
-                                              self.candidates(0), self.n_init, self.bounds)
+                build = minimax_design if self.design == "minimax" else maximin_design
+                self._design = build(sample(1, self.bounds, "sobol", seed=seed)[0],
+                                     self.candidates(0), self.n_init, self.bounds)
         return self._design
 
     def candidates(self, n: int) -> np.ndarray:
