@@ -2,7 +2,8 @@
 experiment: structure_2dof.yaml     # structure, specimen, actuator, noise, bounds
 protocol:
   n_init: 8                         # initial design size (4 d; the paper: 4)
-  design: sobol                     # scrambled Sobol' (the engine's default: maximin)
+  design: minimax                   # the tests cover the box within fill_tol at once
+                                    # (the engine's default: maximin; the paper: Sobol')
   seed: 0
   stopping: evidence                # or: robust (previous default), paper (as published)
   tol: 0.01
@@ -12,8 +13,9 @@ protocol:
   gap_tol: 0.05                     # (max UCB - max LCB of the tests) / mu* below this
   loo_z: 3.0                        # every |LOO residual| / LOO std below this
   fill_tol: 0.3                     # every point of the box within this of a test (unit box)
-  resolution: 0                     # no climb steps: lab noise makes them chase noise
-                                    # (docs/protocol.md); the engine's default: 0.1
+  resolution: 0.2                   # climb every local maximum at 0.2 of the box (the
+                                    # engine's default, 0.1, costs ~2 tests more under lab
+                                    # noise: docs/protocol.md)
   polish_every: 0                   # spent EI: only missing evidence (engine default: 2)
   objectives: [peak_du, peak_r, energy]
   discrepancy: absolute             # or: relative

@@ -7,7 +7,7 @@ ns:
   opensees: two_dof.py              # relative to this file; must use the experiment's structure
 protocol:
   n_init: 8
-  design: sobol
+  design: minimax
   seed: 0
   stopping: evidence
   tol: 0.01
@@ -17,7 +17,7 @@ protocol:
   gap_tol: 0.05
   loo_z: 3.0
   fill_tol: 0.3
-  resolution: 0
+  resolution: 0.2
   polish_every: 0
   objectives: [peak_du, peak_r, energy]
   discrepancy: absolute
