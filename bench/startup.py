@@ -12,8 +12,9 @@ target is ``total`` <= 2 s.
 
     python bench/startup.py [--repeats 3] [--duration 1] [--base DIR] [--campaign]
 
-``--campaign``: the same for the first test of a two-test DDS campaign (``sstp campaign
---json``, always recorded), whose ``startup_s`` ends at that test's first step.
+``--campaign``: the same for the first test of a DDS campaign of Verification #2 cut to its
+initial design (``sstp campaign --json``, always recorded), whose ``startup_s`` ends at that
+test's first step.
 """
 
 from __future__ import annotations
@@ -48,11 +49,13 @@ def short_experiment(directory: Path, duration: float) -> Path:
 
 
 def short_campaign(directory: Path, experiment: Path) -> Path:
-    """Verification #2 cut to its first two tests on the short experiment: the campaign's
-    start-up (its fourth process, the supervisor, and the protocol's first decision)."""
+    """Verification #2 cut to its initial design (8 tests) on the short experiment: the
+    campaign's start-up (its fourth process, the supervisor, and the protocol's first
+    decision, the whole initial design) as the real config has it."""
     data = yaml.safe_load((ROOT / "config" / "verification2.yaml").read_text())
     data["experiment"] = str(experiment)
-    data["protocol"].update(n_init=2, min_tests=2, max_tests=2)
+    n_init = data["protocol"]["n_init"]
+    data["protocol"].update(min_tests=n_init, max_tests=n_init)
     data["report"]["mc_grid"] = 5  # the smallest a config allows
     path = directory / "campaign.yaml"
     path.write_text(yaml.safe_dump(data))
@@ -112,7 +115,7 @@ def main() -> int:
     p.add_argument("--duration", type=float, default=1.0, help="simulated s per test")
     p.add_argument("--base", type=Path, help="another checkout to run alternately (A/B)")
     p.add_argument("--campaign", action="store_true",
-                   help="the first test of a two-test DDS campaign (recorded) instead")
+                   help="the first test of a DDS campaign (recorded) instead")
     args = p.parse_args()
     floor = udp_floor(1000.0, 2.0)
     rtt_ms = floor["floor_rtt_p50_ms"]
