@@ -102,3 +102,27 @@ def test_trace_marker_opens_the_named_file_or_notes_why_not(clean_state, tmp_pat
     monkeypatch.setenv("SSTP_TRACE_MARKER", str(tmp_path / "no" / "such" / "marker"))
     assert realtime.trace_marker() is None
     assert "SSTP_TRACE_MARKER=" in realtime.NOTES[0] and "such" in realtime.NOTES[0]
+
+
+def test_background_thread_runs_on_the_cpus_the_process_had_before_it_was_pinned():
+    """A pinned node's warm-up thread (`normal_thread`) gets back the process's own CPUs, not
+    every CPU of the machine (refused inside a smaller cpuset); in a subprocess allowed one
+    CPU, as pinning lasts for the process."""
+    import json
+    import subprocess
+    import sys
+
+    code = ("import json, os, threading; from sstp_ros.nodes import realtime\n"
+            "before = os.sched_getaffinity(0)\n"
+            "os.environ['SSTP_RT_CPU'] = str(max(before))\n"
+            "realtime.apply_from_env(); seen = {}\n"
+            "def work(): realtime.normal_thread(); seen['cpus'] = os.sched_getaffinity(0)\n"
+            "t = threading.Thread(target=work); t.start(); t.join()\n"
+            "print(json.dumps([sorted(before), sorted(os.sched_getaffinity(0)),"
+            " sorted(seen['cpus']), realtime.NOTES]))")
+    first = min(os.sched_getaffinity(0))  # the subprocess may run on this CPU only
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, env={**os.environ, "SSTP_RT_FIFO": ""},
+                         preexec_fn=lambda: os.sched_setaffinity(0, {first})).stdout
+    before, main, thread, notes = json.loads(out)
+    assert notes == [] and main == [max(before)] and thread == before

@@ -17,6 +17,8 @@ import struct
 
 NOTES: list[str] = []
 APPLIED: dict[str, int] = {}
+#: the CPUs this process could run on before it was pinned (its cpuset, not every CPU)
+ALLOWED_CPUS: set[int] = set()
 
 #: Linux PM QoS: an open file holding an int32 caps how long any CPU may take to leave idle.
 CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
@@ -32,6 +34,7 @@ def apply_from_env() -> list[str]:
     cpu, prio = os.environ.get("SSTP_RT_CPU", ""), os.environ.get("SSTP_RT_FIFO", "")
     if cpu:
         try:
+            ALLOWED_CPUS.update(os.sched_getaffinity(0))
             os.sched_setaffinity(0, {int(cpu)})
             APPLIED["cpu"] = int(cpu)
         except (OSError, ValueError, AttributeError) as exc:
@@ -67,13 +70,15 @@ def lower_main_thread() -> None:
 
 
 def normal_thread() -> None:
-    """Run the calling thread under normal scheduling on every CPU of the machine: for
-    background work of a node whose threads inherited SCHED_FIFO and one CPU."""
+    """Run the calling thread under normal scheduling on every CPU the process was allowed
+    before it was pinned: for background work of a node whose threads inherited SCHED_FIFO
+    and one CPU (every CPU of the machine would be refused inside a smaller cpuset)."""
     if not APPLIED:
         return
     try:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # 0 = this thread
-        os.sched_setaffinity(0, range(os.cpu_count() or 1))
+        if ALLOWED_CPUS:
+            os.sched_setaffinity(0, ALLOWED_CPUS)
     except OSError as exc:
         _note(f"background thread kept the node's scheduling ({exc})")
 
