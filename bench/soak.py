@@ -12,8 +12,10 @@ Three groups, each test a real ``sstp hs-test --record`` process (what a user ru
 Per group it prints the samples lost (steps whose command or measurement the bag lacks,
 from the stamps; target 0), the results withheld (a completed test whose responses were
 not printed; target 0), failed runs (e.g. the 0.1 s watchdog on a loaded machine), exit
-codes, the worst step latency, and the steps/s (median, min-max). The
-machine's load is printed with each group: real-time figures on a shared machine are
+codes, the worst step latency, and the steps/s (median, min-max), each beside a bare UDP
+round trip measured just before the group (``sstp_ros.udp_floor``: a lock-step step over the
+round trip's p50, the worst latency over its p99). The machine's load is printed with each
+group: real-time figures on a shared machine are
 disturbed by it.
 
     python bench/soak.py [--quick] [--external 50] [--emulator 50] [--realtime 10]
@@ -38,6 +40,7 @@ sys.path.insert(0, str(ROOT))
 from sstp_ros import bag, ros_env  # noqa: E402
 from sstp_ros import contract as c  # noqa: E402
 from sstp_ros.processes import NodeSpec, running_nodes  # noqa: E402
+from sstp_ros.udp_floor import measure as udp_floor  # noqa: E402
 
 VP, TP = 0.44, 2.20
 RESPONSES = ("peak_du", "peak_r", "energy")
@@ -80,7 +83,9 @@ def hs_test(env: dict, config: Path, record: Path | None, *extra: str) -> tuple[
 
 def run_group(name: str, n: int, env: dict, config: Path, out: Path, steps: int,
               extra: tuple[str, ...] = (), paired: bool = False) -> dict:
-    """n recorded tests (each followed by an unrecorded one when `paired`)."""
+    """n recorded tests (each followed by an unrecorded one when `paired`), beside a bare UDP
+    round trip of the same machine measured just before them (the floor of any step)."""
+    floor = udp_floor(1000.0, 2.0)
     load0 = Path("/proc/loadavg").read_text().split()[0]
     rates, bare, late, codes, latency_max = [], [], [], {}, 0.0
     lost = withheld = failed = failed_bare = incomplete = waits = 0
@@ -123,6 +128,11 @@ def run_group(name: str, n: int, env: dict, config: Path, out: Path, steps: int,
                         "max": float(max(values))}
     if rates and bare:
         row["recorded_over_unrecorded"] = float(np.median(rates) / np.median(bare))
+    row["floor_rtt_p50_ms"], row["floor_rtt_p99_ms"] = (floor["floor_rtt_p50_ms"],
+                                                        floor["floor_rtt_p99_ms"])
+    if rates and "--time-scale" not in extra:  # lock-step: a round trip plus both sides' work
+        row["step_over_floor_rtt"] = 1e3 / float(np.median(rates)) / floor["floor_rtt_p50_ms"]
+    row["latency_max_over_floor_rtt_p99"] = latency_max / floor["floor_rtt_p99_ms"]
     print(json.dumps(row), flush=True)
     return row
 
