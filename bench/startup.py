@@ -62,10 +62,11 @@ def short_campaign(directory: Path, experiment: Path) -> Path:
     return path
 
 
-def run_once(config: Path, mode: list[str], record: Path | None, code: Path = ROOT) -> dict:
-    """One ``hs-test`` (``record``: its bag directory), or one DDS campaign of ``config``
-    when it is a campaign (``record``: its out directory)."""
-    if config.name == "campaign.yaml":
+def run_once(config: Path, mode: list[str], record: Path | None, code: Path = ROOT,
+             campaign: bool = False) -> dict:
+    """One ``hs-test`` of the experiment ``config`` (``record``: its bag directory), or with
+    ``campaign`` one DDS campaign of the campaign ``config`` (``record``: its out directory)."""
+    if campaign:
         argv = [sys.executable, "-m", "sstp_ros.cli", "campaign", "--json", "--config",
                 str(config), "--out", str(record), "--mc-cache", str(record.parent / "mc"),
                 *mode]
@@ -135,7 +136,7 @@ def main() -> int:
                 for k in range(args.repeats):
                     for key, code in checkouts.items():
                         bag = Path(tmp) / f"bag-{key}-{name[0]}-{k}" if recorded else None
-                        got = run_once(config, mode, bag, code)
+                        got = run_once(config, mode, bag, code, args.campaign)
                         seen[key].append(got)
                         print(f"{kind} {key:4s} {line(got, rtt_ms)}", flush=True)
                 for key, runs in seen.items():

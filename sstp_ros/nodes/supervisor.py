@@ -374,12 +374,8 @@ def main(argv: list[str] | None = None) -> int:
         if ccfg.ns is None:
             runner = DDSTestRunner(client, **common)
         else:  # the command publisher is the site's: it must exist before the recorder waits
-            from sstp_ros.nodes.supervisor_opensees import (
-                CampaignPsBackend,
-                OpenSeesScript,
-                OpenSeesTestRunner,
-                offline_runners,
-            )
+            from sstp_ros.nodes.supervisor_opensees import CampaignPsBackend, OpenSeesTestRunner
+            from sstp_ros.opensees_ns import OpenSeesScript, offline_runners
 
             script = OpenSeesScript(ns_script(ccfg, args.campaign), ccfg.ns.timeout)
             backend = CampaignPsBackend(

@@ -13,14 +13,11 @@ from sstp_ros.nodes.supervisor import DDSTestRunner, SupervisorClient
 from sstp_ros.opensees_ns import (
     OpenSeesScript,
     ScriptFailed,
-    offline_runners,
     run_dir,
     run_script_test,
     site_figures,
 )
 from sstp_ros.site.dds import DdsPsBackend
-
-__all__ = ["CampaignPsBackend", "OpenSeesScript", "OpenSeesTestRunner", "offline_runners"]
 
 
 class CampaignPsBackend(DdsPsBackend):

@@ -99,8 +99,8 @@ def minimax_design(first: np.ndarray, candidates: np.ndarray, n: int, bounds: np
     candidates and the same over the candidates drawn a tenth toward the centre (off the
     faces); from each, every point steps 1 / (k + 2) toward the farthest candidate of its
     Voronoi cell (Badoiu & Clarkson's minimum-enclosing-ball iteration); the best design seen
-    is kept. Plain numpy in a fixed order: the same bits on every machine, as a resumed
-    campaign needs.
+    is kept. Plain numpy on one thread in a fixed order (no k-means: its threads reduce in
+    the order they finish), so a resumed campaign recomputes the same design.
     """
     b = as_bounds(bounds)
     U, u0, unit = to_unit(candidates, b), to_unit(first, b)[0], np.array([[0.0, 1.0]] * len(b))
