@@ -14,7 +14,6 @@ again, at most ``MAX_PS_RESTARTS`` times per campaign; the PID file follows the 
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -22,10 +21,9 @@ from pathlib import Path
 import yaml
 
 from sstp_ros.campaign import check_out_dir, load_campaign
-from sstp_ros.hs_test import live_spec, node_env, refuse_lock_step_rate, ros_args
+from sstp_ros.hs_test import live_spec, node_env, node_spec, refuse_lock_step_rate, ros_args
 from sstp_ros.nodes.realtime import launcher_env
 from sstp_ros.processes import (
-    NodeSpec,
     NodeStartError,
     running_nodes,
     start_node,
@@ -65,19 +63,7 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     experiment.write_text(yaml.safe_dump(ecfg.model_dump(mode="json"), sort_keys=False))
     (out / "summary.json").unlink(missing_ok=True)
     env = node_env()
-    node = [sys.executable, "-m", "sstp_ros.cli", "node"]
-    specs = [NodeSpec("recorder", [*node, "recorder", "--idle", "--sync"], env)]
-    if ccfg.ns is None:  # else the supervisor runs the OpenSees script per test
-        specs.insert(0, NodeSpec("ns", [*node, "ns", *ros_args({"config": str(experiment)})],
-                                 {**env, **launcher_env("ns", time_scale)},
-                                 ready_name="ns_integrator"))
-    if ps == "emulator":
-        ps_params = {"config": str(experiment), "ideal": ccfg.hs.ideal, "seed": 0,
-                     "time_scale": float(time_scale)}
-        specs.insert(len(specs) - 1,  # before the recorder
-                     NodeSpec("ps", [*node, "ps", *ros_args(ps_params)],
-                              {**env, **launcher_env("ps", time_scale)}))
-    supervisor = [*node, "supervisor", "--campaign", str(Path(config).resolve()),
+    supervisor = ["--campaign", str(Path(config).resolve()),
                   "--experiment", str(experiment.resolve()), "--out", str(out.resolve()),
                   "--time-scale", repr(float(time_scale)),
                   "--watchdog-timeout", repr(float(watchdog_timeout)),
@@ -86,8 +72,20 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
         supervisor.append("--resume")
     if ps_paced:
         supervisor.append("--ps-paced")
-    specs.append(NodeSpec("supervisor", supervisor, env, ready_timeout=60.0))
-    if live is not None:  # first: a viewer connects while the others start
+    # the supervisor first: its engine warms up (the longest part before the first test)
+    # while the others start; the live view before it, so a viewer connects meanwhile
+    specs = [node_spec("supervisor", supervisor, env, ready_timeout=60.0),
+             node_spec("recorder", ["--idle", "--sync"], env)]
+    if ps == "emulator":
+        ps_params = {"config": str(experiment), "ideal": ccfg.hs.ideal, "seed": 0,
+                     "time_scale": float(time_scale)}
+        specs.append(node_spec("ps", ros_args(ps_params),
+                               {**env, **launcher_env("ps", time_scale)}))
+    if ccfg.ns is None:  # else the supervisor runs the OpenSees script per test
+        specs.append(node_spec("ns", ros_args({"config": str(experiment)}),
+                               {**env, **launcher_env("ns", time_scale)},
+                               ready_name="ns_integrator"))
+    if live is not None:
         specs.insert(0, live_spec(live, env))
     logs = out / "logs"
     logs.mkdir(exist_ok=True)
@@ -96,7 +94,7 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     restart_request = out / "restart_ps"
     restart_request.unlink(missing_ok=True)
     phases.mark("launcher")
-    with running_nodes(specs, pid_file=out / "pids.json", log_dir=logs) as procs:
+    with running_nodes(specs, pid_file=out / "pids.json", log_dir=logs, fork=True) as procs:
         phases.mark("nodes")
         sup, seen, dead = procs["supervisor"], 0, set()
         say = progress or (lambda line: None)

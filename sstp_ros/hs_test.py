@@ -26,7 +26,7 @@ import yaml
 from sstp_ros import contract as c
 from sstp_ros import ros_env
 from sstp_ros.config import ExperimentConfig, uses_opensees
-from sstp_ros.processes import NodeProcess, NodeSpec, running_nodes
+from sstp_ros.processes import NodeProcess, NodeSpec, participant_started, running_nodes
 from sstp_ros.startup import StartupPhases
 
 CALL_TIMEOUT = 15.0  # s, any single service call (discovery on a loaded 2-core machine)
@@ -155,6 +155,7 @@ class LabClient:
         from sstp_ros import contract as c
 
         self.context = Context()
+        participant_started()
         rclpy.init(context=self.context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -418,7 +419,6 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
         tmp = Path(tmp)
         experiment = write_experiment(cfg, tmp)
         result_file = tmp / "result.json"
-        python = [sys.executable, "-m", "sstp_ros.cli", "node"]
         test_id = opts.test_id or f"hs-{os.getpid()}"
         ns_params = {
             "config": str(experiment), "vp": float(opts.vp or 0.0), "tp": float(opts.tp or 0.0),
@@ -429,9 +429,9 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             "ps_paced": opts.time_scale > 0 and (opts.ps == "emulator" or opts.ps_servo),
         }
         specs = [*lab_specs(experiment, opts, env),
-                 NodeSpec("ns", [*python, "ns", *ros_args(ns_params)],
-                          {**env, **launcher_env("ns", opts.time_scale)},
-                          ready_name="ns_integrator")]
+                 node_spec("ns", ros_args(ns_params),
+                           {**env, **launcher_env("ns", opts.time_scale)},
+                           ready_name="ns_integrator")]
         specimen, result, since_ns = "", {}, 0
         phases.mark("launcher")
         clients: list[LabClient] = []
@@ -441,7 +441,7 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             phases.mark("client")
 
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp,
-                           meanwhile=start_client) as procs:
+                           meanwhile=start_client, fork=True) as procs:
             phases.mark("nodes")
             client = clients[0]
             servo = PSServoFigures(client.node)
@@ -486,18 +486,16 @@ def lab_specs(experiment: Path, opts: HSTestOptions, env: dict[str, str]) -> lis
     others start)."""
     from sstp_ros.nodes.realtime import launcher_env
 
-    python = [sys.executable, "-m", "sstp_ros.cli", "node"]
     specs = []
     if opts.live is not None:
         specs.append(live_spec(opts.live, env))
     if opts.ps == "emulator":
         ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed,
                      "time_scale": float(opts.time_scale), "hardware": opts.hardware}
-        specs.append(NodeSpec("ps", [*python, "ps", *ros_args(ps_params)],
-                              {**env, **launcher_env("ps", opts.time_scale)}))
+        specs.append(node_spec("ps", ros_args(ps_params),
+                               {**env, **launcher_env("ps", opts.time_scale)}))
     if opts.record:
-        specs.append(NodeSpec("recorder", [*python, "recorder", "--sync", "-o",
-                                           str(opts.record)], env))
+        specs.append(node_spec("recorder", ["--sync", "-o", str(opts.record)], env))
     return specs
 
 
@@ -561,10 +559,19 @@ def time_base(cfg: ExperimentConfig, time_scale: float) -> str:
     return f"simulated: one NS step of {cfg.simulation.dt:g} s per command (lock-step)"
 
 
+def node_spec(which: str, args: list[str], env: dict[str, str], **kw) -> NodeSpec:
+    """``sstp node WHICH ARGS`` as a node process of a launcher, named `which` unless
+    ``name`` is given, with its module to preload when the launcher forks it."""
+    from sstp_ros.cli import NODE_MODULES
+
+    return NodeSpec(kw.pop("name", which),
+                    [sys.executable, "-m", "sstp_ros.cli", "node", which, *args], env,
+                    preload=(NODE_MODULES[which],), **kw)
+
+
 def live_spec(port: int, env: dict[str, str]) -> NodeSpec:
     """The live view (``sstp live``, localhost only) as a node process of a launcher."""
-    return NodeSpec("live", [sys.executable, "-m", "sstp_ros.cli", "live", "--port", str(port)],
-                    env)
+    return node_spec("live", ["--port", str(port)], env)
 
 
 def recorded_streams(bag_dir: Path, steps: int, dt_ns: int) -> dict[str, object]:
