@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from sstp_ros.protocol import SSTP, run_protocol
-from sstp_ros.protocol.design import nearest_tested
+from sstp_ros.protocol.design import nearest, nearest_tested
 from sstp_ros.protocol.refinement import data_local_maxima
 
 BOX = np.array([[0.0, 2.0], [10.0, 14.0]])
@@ -86,6 +86,18 @@ def test_initial_designs_reach_the_faces_or_cover_the_box():
         on_face = np.isclose(design, BOX[:, 0]) | np.isclose(design, BOX[:, 1])
         assert on_face.any(axis=1).sum() >= (4 if kind == "maximin" else 0)
     assert fills["minimax"] < 0.27 < 0.3 < fills["maximin"] < fills["sobol"]
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_nearest_keeps_the_bits_of_the_plain_sum(d):
+    """`nearest` sums input by input for speed; a resumed campaign recomputes its design and
+    candidates' distances with it, so it must give the bits of the plain definition."""
+    rng = np.random.default_rng(d)
+    U, E = rng.random((5000, d)), rng.random((9, d))
+    d2 = ((U[:, None, :] - E[None, :, :]) ** 2).sum(axis=-1)
+    dist, owner = nearest(U, E)
+    assert np.array_equal(owner, np.argmin(d2, axis=1))
+    assert np.array_equal(dist, np.sqrt(d2.min(axis=1)))
 
 
 def test_data_local_maxima():

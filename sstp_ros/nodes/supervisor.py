@@ -30,6 +30,7 @@ import logging
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from importlib import import_module
 from pathlib import Path
 
@@ -222,6 +223,8 @@ class DDSTestRunner:
         self.view: CampaignView | None = None  # set once the campaign exists
         #: CLOCK_MONOTONIC marks of the first test's start-up, in order (sstp_ros.startup)
         self.startup: dict[str, float] = {}
+        #: called once, as the first test starts: what only later decisions need loads then
+        self.while_first_test: Callable[[], object] | None = None
         self._tmp = Path(tempfile.mkdtemp(prefix="sstp-supervisor-"))
 
     def __call__(self, test_id: int, point: dict[str, float], seed: int) -> dict:
@@ -251,6 +254,9 @@ class DDSTestRunner:
             since_ns = time.time_ns()
             if first:
                 self.startup["test_setup"] = time.monotonic()
+            if self.while_first_test is not None:
+                self.while_first_test()
+                self.while_first_test = None
             result = self.run_ns(test_id, name, point, result_file)
             if first and result.get("first_step_monotonic_s"):
                 self.startup["ns_match"] = result["start_monotonic_s"]
@@ -351,11 +357,12 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(rclpy.utilities.remove_ros_args(argv))
 
     ccfg, ecfg = load_campaign(args.campaign)
-    # the engine (scikit-learn, scipy.stats) and the CS's physics load while the PS is
-    # prepared: the first test waits for them; the report's imports (matplotlib) for the end
-    runtime.warm_up(lambda: [import_module(m) for m in ("sstp_ros.protocol.sstp",
-                                                        "sstp_ros.physics.simulate")],
-                    "protocol", logging.getLogger(NODE_NAME))
+    # the engine's initial design (scipy.stats: ~1 s of CPU here) loads while the PS is
+    # prepared, for the first test waits for it; the Kriging stack and the CS's physics,
+    # which the first decision after the design needs, load while the first test runs (at
+    # normal priority: the NS and PS loops are SCHED_FIFO); the report's imports at the end
+    logger = logging.getLogger(NODE_NAME)
+    runtime.warm_up(lambda: import_module("sstp_ros.protocol.sstp"), "protocol", logger)
     client = SupervisorClient()
     backend = None  # an OpenSees-NS campaign's site backend, closed at the end
     print(c.ready_line(NODE_NAME), flush=True)
@@ -398,6 +405,12 @@ def main(argv: list[str] | None = None) -> int:
                             retry_on=(HSTestError, IncompleteRecord), on_failure=retry,
                             cs_runner=cs_runner)
         runner.view = CampaignView(client.node, campaign)
+        runner.while_first_test = lambda: runtime.warm_up(
+            lambda: [import_module(m) for m in ("sstp_ros.protocol.kriging",
+                                                "sstp_ros.protocol.acquisition",
+                                                "sstp_ros.protocol.refinement",
+                                                "sstp_ros.physics.simulate")],
+            "surrogates", logger)
 
         def progress(line: str) -> None:
             print(line, flush=True)

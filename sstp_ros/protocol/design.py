@@ -60,8 +60,15 @@ def sample(n: int, bounds: np.ndarray, method: str = "sobol", seed: Seed = None)
 
 def nearest(U: np.ndarray, E: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distance from every row of U to its nearest row of E (both in the unit box), and that
-    row's index: the one measure of "how far from a test" the protocol uses."""
-    d2 = ((U[:, None, :] - E[None, :, :]) ** 2).sum(axis=-1)
+    row's index: the one measure of "how far from a test" the protocol uses.
+
+    The squares are summed input by input, in order: the same bits as numpy's sum over the
+    last axis for up to 7 inputs (its pairwise summation starts at 8), 5-7 times faster
+    (a 3-D array reduced over a short last axis is slow), which is most of a minimax design.
+    """
+    d2 = (U[:, None, 0] - E[None, :, 0]) ** 2
+    for k in range(1, U.shape[1]):
+        d2 += (U[:, None, k] - E[None, :, k]) ** 2
     owner = np.argmin(d2, axis=1)
     return np.sqrt(d2[np.arange(len(U)), owner]), owner  # sqrt is monotonic: the same bits
 

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .acquisition import maximise_ei
 from .design import (
     SAMPLERS,
     as_bounds,
@@ -24,9 +24,21 @@ from .design import (
     sample,
     sample_unit,
 )
-from .kriging import Kriging
-from .refinement import FineScale, local_steps
 from .rules import DESIGNS, RULE_DEFAULTS, STOPPING_RULES, initial_design_size
+
+if TYPE_CHECKING:  # the models load with their first fit (see `_surrogates`)
+    from .kriging import Kriging
+
+
+def _surrogates():
+    """The Kriging stack (scikit-learn's kernels, scipy.optimize: ~0.5 s of imports), loaded
+    when the first model is fitted: the initial design, and so a campaign's first test, needs
+    none of it, and a supervisor loads it while that test runs."""
+    from .acquisition import maximise_ei
+    from .kriging import Kriging
+    from .refinement import FineScale, local_steps
+
+    return Kriging, maximise_ei, FineScale, local_steps
 
 
 @dataclass
@@ -253,6 +265,7 @@ class SSTP:
         model estimates (as BoFire sets its regret threshold from the noise variance).
         Without it, lab noise keeps the local EI of a noisy maximum above 1 % for ever.
         """
+        Kriging, _, FineScale, local_steps = _surrogates()
         residual = self.Y[:, j] - model.loo_predictions()[0]
         fine = Kriging(bounds=self.bounds, random_state=np.random.SeedSequence(
             [self.seed, n, 1001 + j]), **{**self.kriging, "nugget": "estimate",
@@ -288,6 +301,7 @@ class SSTP:
             return self.initial_design()[n]
         objectives = self.objectives if self.objectives is not None else list(
             range(self.Y.shape[1]))
+        Kriging, maximise_ei, _, _ = _surrogates()
         candidates = self.candidates(n)
         fill, owner = nearest_tested(candidates, self.X, self.bounds)
         self.models, acquisitions, gaps, loo, ucb, local, climb_tol = {}, [], [], [], [], [], []
