@@ -154,7 +154,8 @@ def _fork_node(spec: NodeSpec, env: dict[str, str], log_file) -> ForkedProcess:
     """Import ``spec.preload`` here, then fork a child that becomes what a fresh
     ``python -m sstp_ros.cli ...`` would be: own session, stdin /dev/null, output to the log
     (unbuffered), the spec's environment, default signal handling, none of this process's
-    exit handlers; it runs ``sstp_ros.cli.main`` and exits with its status."""
+    exit handlers, ``sstp-NAME`` as its name in ps; it runs ``sstp_ros.cli.main`` and exits
+    with its status."""
     if list(spec.argv[1:3]) != ["-m", "sstp_ros.cli"]:
         raise ValueError(f"node {spec.name!r}: only sstp_ros.cli nodes fork, not {spec.argv}")
     for module in spec.preload:
@@ -163,8 +164,12 @@ def _fork_node(spec: NodeSpec, env: dict[str, str], log_file) -> ForkedProcess:
 
     sys.stdout.flush()
     sys.stderr.flush()
+    # blocked across the fork: a Ctrl-C to the launcher's group must not raise in the child
+    # before it has its own handlers (it would unwind the launcher's frames there)
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
     pid = os.fork()
     if pid:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         return ForkedProcess(pid)
     status = 1
     try:
@@ -172,12 +177,14 @@ def _fork_node(spec: NodeSpec, env: dict[str, str], log_file) -> ForkedProcess:
         os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
         os.dup2(log_file.fileno(), 1)
         os.dup2(log_file.fileno(), 2)
+        with contextlib.suppress(OSError), open("/proc/self/comm", "w") as comm:
+            comm.write(f"sstp-{spec.name}"[:15])  # what ps and top show: not the launcher
         sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), write_through=True)
         sys.stderr = io.TextIOWrapper(io.FileIO(2, "w", closefd=False), write_through=True,
                                       errors="backslashreplace")
         signal.signal(signal.SIGINT, signal.default_int_handler)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        signal.pthread_sigmask(signal.SIG_SETMASK, [])
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         os.environ.clear()
         os.environ.update(env)
         atexit._clear()

@@ -424,7 +424,8 @@ with running_nodes([node_spec("recorder", ["--idle"], node_env())], fork=True,
                    log_dir=sys.argv[1]) as procs:
     rec = procs["recorder"]
     out = {"forked": isinstance(rec.popen, ForkedProcess), "pid": rec.pid,
-           "own_session": os.getsid(rec.pid) == rec.pid}
+           "own_session": os.getsid(rec.pid) == rec.pid,
+           "name": open(f"/proc/{rec.pid}/comm").read().strip()}
 out["exit"] = rec.popen.returncode
 try:
     with running_nodes([node_spec("recorder", ["--no-such-option"], node_env(),
@@ -439,9 +440,9 @@ print(json.dumps(out), flush=True)
 def test_forked_nodes_are_their_own_processes_and_exit_with_their_status(ros_env_vars,
                                                                           tmp_path):
     """A node forked from its launcher (``running_nodes(fork=True)``) is what a fresh
-    interpreter would be: its own session, its output in its log, its exit status (0 after
-    SIGINT; a bad option's exit before ready, with the reason), none of the launcher's exit
-    handlers."""
+    interpreter would be: its own session and name, its output in its log, its exit status
+    (0 after SIGINT; a bad option's exit before ready, with the reason), none of the
+    launcher's exit handlers."""
     import subprocess
 
     proc = subprocess.run([sys.executable, "-c", FORKING_LAUNCHER, str(tmp_path)],
@@ -449,6 +450,7 @@ def test_forked_nodes_are_their_own_processes_and_exit_with_their_status(ros_env
     assert proc.returncode == 0, proc.stderr
     out = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("{")))
     assert out["forked"] and out["own_session"] and out["exit"] == 0, out
+    assert out["name"] == "sstp-recorder"
     assert not pid_alive(out["pid"])
     assert c.ready_line("recorder") in (tmp_path / "recorder.log").read_text()
     assert "--no-such-option" in out["failed"] and "exited with 2" in out["failed"], out
