@@ -31,9 +31,10 @@ if TYPE_CHECKING:  # the models load with their first fit (see `_surrogates`)
 
 
 def _surrogates():
-    """The Kriging stack (scikit-learn's kernels, scipy.optimize: ~0.5 s of imports), loaded
-    when the first model is fitted: the initial design, and so a campaign's first test, needs
-    none of it, and a supervisor loads it while that test runs."""
+    """The Kriging stack (scikit-learn's kernels, the EI, the climb: ~0.25 s of CPU beyond
+    the design's scipy.stats), loaded when the first model is fitted: the initial design, and
+    so a campaign's first test, needs none of it, and a supervisor loads it while that test
+    runs."""
     from .acquisition import maximise_ei
     from .kriging import Kriging
     from .refinement import FineScale, local_steps
