@@ -73,10 +73,18 @@ def client(workers: int, scheduler: str | None = None):
         # 5.96 s forked; the fork pool 5.13 s). With threads of its own, a fork would copy
         # their locks mid-use: spawned, Dask's default.
         # The workers' statistical profiler (a stack sample every 10 ms, for a dashboard no
-        # one opens on a local cluster) costs them ~2 % of their CPU.
+        # one opens on a local cluster) costs them ~2 % of their CPU. Their event loop's
+        # housekeeping is slowed for the same reason: it takes the GIL from the task thread
+        # for a tick every 20 ms, a system sample every 0.5 s and a memory check every 0.1 s
+        # (to pause or spill a worker near its limit: a Monte Carlo task's results are
+        # kilobytes); at 1 s, 2 s and 1 s a 2000-sample Monte Carlo on a cluster already up
+        # went from 0.93-0.99 to 0.97-0.99 of the fork pool (docs/performance.md, section 1).
         method = "fork" if threading.active_count() == 1 else "spawn"
         with dask.config.set({"distributed.worker.multiprocessing-method": method,
-                              "distributed.worker.profile.enabled": False}):
+                              "distributed.worker.profile.enabled": False,
+                              "distributed.admin.tick.interval": "1s",
+                              "distributed.admin.system-monitor.interval": "2s",
+                              "distributed.worker.memory.monitor-interval": "1s"}):
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=":0", silence_logs=logging.ERROR)
         _CLIENTS[key] = Client(cluster)
