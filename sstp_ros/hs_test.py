@@ -559,14 +559,21 @@ def time_base(cfg: ExperimentConfig, time_scale: float) -> str:
     return f"simulated: one NS step of {cfg.simulation.dt:g} s per command (lock-step)"
 
 
+#: What a forking launcher imports for a node before its module. The supervisor's engine
+#: imports scipy.stats (~1 s of CPU, what a campaign's first test waits for); its scipy.linalg
+#: part, which the NS needs as well, is then imported once, before the supervisor is forked
+#: (first), and both inherit it.
+NODE_PRELOAD = {"supervisor": ("scipy.linalg",)}
+
+
 def node_spec(which: str, args: list[str], env: dict[str, str], **kw) -> NodeSpec:
     """``sstp node WHICH ARGS`` as a node process of a launcher, named `which` unless
-    ``name`` is given, with its module to preload when the launcher forks it."""
+    ``name`` is given, with its modules to preload when the launcher forks it."""
     from sstp_ros.cli import NODE_MODULES
 
     return NodeSpec(kw.pop("name", which),
                     [sys.executable, "-m", "sstp_ros.cli", "node", which, *args], env,
-                    preload=(NODE_MODULES[which],), **kw)
+                    preload=(*NODE_PRELOAD.get(which, ()), NODE_MODULES[which]), **kw)
 
 
 def live_spec(port: int, env: dict[str, str]) -> NodeSpec:
