@@ -440,8 +440,11 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             clients.append(LabClient())
             phases.mark("client")
 
+        # fresh interpreters, not forks: with forked nodes, 3 of 22 real-time tests whose PS
+        # was SIGKILLed lost the last ~150 ms of measurements from the bag
+        # (test_rel_hs_faults.py; 0 of 13 on fresh interpreters); cause not found
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp,
-                           meanwhile=start_client, fork=True) as procs:
+                           meanwhile=start_client) as procs:
             phases.mark("nodes")
             client = clients[0]
             servo = PSServoFigures(client.node)

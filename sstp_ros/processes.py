@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import gc
 import importlib
 import io
 import json
@@ -173,6 +174,10 @@ def _fork_node(spec: NodeSpec, env: dict[str, str], log_file) -> ForkedProcess:
         return ForkedProcess(pid)
     status = 1
     try:
+        # what the launcher imported is never garbage: frozen, a collection in the node
+        # scans only its own objects (the preloads made a full one 3x longer, 31 ms), and
+        # leaves the shared pages shared (the use gc.freeze exists for)
+        gc.freeze()
         os.setsid()
         os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
         os.dup2(log_file.fileno(), 1)
