@@ -94,9 +94,6 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     restart_request = out / "restart_ps"
     restart_request.unlink(missing_ok=True)
     phases.mark("launcher")
-    # fresh interpreters, not forks: with forked nodes a PS-kill campaign test once failed
-    # (the restarted PS's /ps/get_state unanswered for 15 s), and hs-test's forks lost bag
-    # samples (hs_test.run_hs_test); causes not found
     with running_nodes(specs, pid_file=out / "pids.json", log_dir=logs) as procs:
         phases.mark("nodes")
         sup, seen, dead = procs["supervisor"], 0, set()

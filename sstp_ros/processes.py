@@ -5,33 +5,17 @@ session/process group (so the whole tree can be signalled), readiness is the nod
 ``contract.ready_line`` on stdout, the PIDs go to a JSON PID file (``{"ns": 123, "ps": 124}``)
 so an operator or a later run can clean up after a crash, and stopping escalates
 SIGINT -> SIGTERM -> SIGKILL on the process group.
-
-A node of ``sstp_ros.cli`` can start as a fork of its launcher instead of a fresh interpreter
-(``running_nodes(fork=True)``): the launcher imports the node's modules (``NodeSpec.preload``)
-once, and each fork starts with them, so four nodes no longer import rclpy, numpy, scipy and
-numba four times over on two cores. A fork copies only the forking thread, so it is safe
-only before the launcher starts threads or a DDS participant of its own (DDS keeps threads
-and shared memory after a participant is gone): forks happen in :func:`running_nodes` before
-its ``meanwhile``, only while this is the process's one Python thread and it has not called
-:func:`participant_started`; every other start (a restart) is a fresh interpreter.
 """
 
 from __future__ import annotations
 
-import atexit
 import contextlib
-import gc
-import importlib
-import io
 import json
 import os
 import signal
 import subprocess
-import sys
 import tempfile
-import threading
 import time
-import traceback
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,15 +23,6 @@ from pathlib import Path
 
 class NodeStartError(RuntimeError):
     """A node process exited or did not report ready in time; the message holds its log."""
-
-
-_PARTICIPANT_STARTED = False
-
-
-def participant_started() -> None:
-    """Say that this process has a DDS participant (rclpy.init): it forks no more nodes."""
-    global _PARTICIPANT_STARTED
-    _PARTICIPANT_STARTED = True
 
 
 @dataclass(frozen=True)
@@ -60,44 +35,14 @@ class NodeSpec:
     ready_timeout: float = 30.0
     #: Node name in the readiness line when it differs from ``name`` (the PID-file key).
     ready_name: str | None = None
-    #: Modules a forking launcher imports before it forks this node (``argv`` must then be
-    #: ``[python, -m, sstp_ros.cli, ...]``: the fork runs ``sstp_ros.cli.main(argv[3:])``).
-    preload: tuple[str, ...] = ()
-
-
-class ForkedProcess:
-    """A node forked from this process, with the part of Popen's interface the launchers
-    use (``pid``, ``poll``, ``wait``, ``returncode``: negative for a signal)."""
-
-    def __init__(self, pid: int) -> None:
-        self.pid = pid
-        self.returncode: int | None = None
-
-    def poll(self) -> int | None:
-        if self.returncode is None:
-            pid, status = os.waitpid(self.pid, os.WNOHANG)
-            if pid:
-                self.returncode = os.waitstatus_to_exitcode(status)
-        return self.returncode
-
-    def wait(self, timeout: float | None = None) -> int:
-        deadline = None if timeout is None else time.monotonic() + timeout
-        delay = 0.0005
-        while self.poll() is None:
-            if deadline is not None and time.monotonic() >= deadline:
-                raise subprocess.TimeoutExpired(str(self.pid), timeout)
-            time.sleep(delay)
-            delay = min(2 * delay, 0.02)
-        return self.returncode
 
 
 @dataclass
 class NodeProcess:
-    """A started node: its Popen (or ForkedProcess) and the log file that holds its stdout
-    and stderr."""
+    """A started node: its Popen and the log file that holds its stdout and stderr."""
 
     name: str
-    popen: subprocess.Popen | ForkedProcess
+    popen: subprocess.Popen
     log_path: Path
     _log_file: object = field(repr=False, default=None)
 
@@ -127,9 +72,8 @@ def start_node(spec: NodeSpec, log_dir: Path) -> NodeProcess:
     return proc
 
 
-def spawn_node(spec: NodeSpec, log_dir: Path, *, fork: bool = False) -> NodeProcess:
-    """Start one node in its own process group, without waiting for it: a fork of this
-    process when `fork` is asked and safe (module docstring), else a fresh interpreter.
+def spawn_node(spec: NodeSpec, log_dir: Path) -> NodeProcess:
+    """Start one node in its own process group, without waiting for it.
 
     Output goes to a file rather than a pipe so that a chatty node can never block on a full
     pipe, and the log survives for diagnosis.
@@ -138,8 +82,6 @@ def spawn_node(spec: NodeSpec, log_dir: Path, *, fork: bool = False) -> NodeProc
     log_file = open(log_path, "wb")  # noqa: SIM115 - owned by NodeProcess, closed in stop
     env = dict(os.environ if spec.env is None else spec.env)
     env["PYTHONUNBUFFERED"] = "1"
-    if fork and threading.active_count() == 1 and not _PARTICIPANT_STARTED:
-        return NodeProcess(spec.name, _fork_node(spec, env, log_file), log_path, log_file)
     popen = subprocess.Popen(
         list(spec.argv),
         env=env,
@@ -149,62 +91,6 @@ def spawn_node(spec: NodeSpec, log_dir: Path, *, fork: bool = False) -> NodeProc
         start_new_session=True,
     )
     return NodeProcess(spec.name, popen, log_path, log_file)
-
-
-def _fork_node(spec: NodeSpec, env: dict[str, str], log_file) -> ForkedProcess:
-    """Import ``spec.preload`` here, then fork a child that becomes what a fresh
-    ``python -m sstp_ros.cli ...`` would be: own session, stdin /dev/null, output to the log
-    (unbuffered), the spec's environment, default signal handling, none of this process's
-    exit handlers, ``sstp-NAME`` as its name in ps; it runs ``sstp_ros.cli.main`` and exits
-    with its status."""
-    if list(spec.argv[1:3]) != ["-m", "sstp_ros.cli"]:
-        raise ValueError(f"node {spec.name!r}: only sstp_ros.cli nodes fork, not {spec.argv}")
-    for module in spec.preload:
-        importlib.import_module(module)
-    from sstp_ros import cli
-
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # blocked across the fork: a Ctrl-C to the launcher's group must not raise in the child
-    # before it has its own handlers (it would unwind the launcher's frames there)
-    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
-    pid = os.fork()
-    if pid:
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-        return ForkedProcess(pid)
-    status = 1
-    try:
-        # what the launcher imported is never garbage: frozen, a collection in the node
-        # scans only its own objects (the preloads made a full one 3x longer, 31 ms), and
-        # leaves the shared pages shared (the use gc.freeze exists for)
-        gc.freeze()
-        os.setsid()
-        os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
-        os.dup2(log_file.fileno(), 1)
-        os.dup2(log_file.fileno(), 2)
-        with contextlib.suppress(OSError), open("/proc/self/comm", "w") as comm:
-            comm.write(f"sstp-{spec.name}"[:15])  # what ps and top show: not the launcher
-        sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), write_through=True)
-        sys.stderr = io.TextIOWrapper(io.FileIO(2, "w", closefd=False), write_through=True,
-                                      errors="backslashreplace")
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-        os.environ.clear()
-        os.environ.update(env)
-        atexit._clear()
-        sys.argv = [cli.__file__, *spec.argv[3:]]
-        status = cli.main(list(spec.argv[3:]))
-    except SystemExit as exc:
-        status = exc.code if isinstance(exc.code, int) else (exc.code is not None)
-    except BaseException:
-        traceback.print_exc()
-    finally:
-        with contextlib.suppress(BaseException):
-            atexit._run_exitfuncs()
-            sys.stdout.flush()
-            sys.stderr.flush()
-        os._exit(status)
 
 
 def wait_ready(proc: NodeProcess, spec: NodeSpec, started: float | None = None) -> None:
@@ -296,19 +182,15 @@ def running_nodes(
     log_dir: Path | None = None,
     grace: float = 5.0,
     meanwhile: Callable[[], object] | None = None,
-    fork: bool = False,
 ) -> Iterator[dict[str, NodeProcess]]:
     """Run nodes for the duration of a ``with`` block; they are stopped however it exits.
     ``meanwhile`` runs once all are spawned, before they are waited on: the launcher's own
-    client starts (and discovers them) while they boot. ``fork``: nodes start as forks of
-    this process (module docstring), each once its ``preload`` is imported, so the first
-    ones boot while this process imports for the next.
+    client starts (and discovers them) while they boot.
 
     Nodes start together (each boot is mostly its interpreter's imports: started one after
     the other they added up to seconds) and are then waited on, in order; the PID file is
-    rewritten as each is spawned (so a crash mid-start still leaves every PID on disk; a
-    reader waits for the names it needs) and removed once all are stopped (together,
-    :func:`stop_nodes`).
+    written once all are spawned (so a crash mid-start still leaves every PID on disk) and
+    removed once all are stopped (together, :func:`stop_nodes`).
     """
     procs: dict[str, NodeProcess] = {}
     with contextlib.ExitStack() as stack:
@@ -317,9 +199,9 @@ def running_nodes(
         try:
             started = time.monotonic()
             for spec in specs:
-                procs[spec.name] = spawn_node(spec, log_dir, fork=fork)
-                if pid_file is not None:
-                    write_pid_file(pid_file, procs)
+                procs[spec.name] = spawn_node(spec, log_dir)
+            if pid_file is not None:
+                write_pid_file(pid_file, procs)
             if meanwhile is not None:
                 meanwhile()
             for spec in specs:
