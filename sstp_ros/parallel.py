@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
@@ -67,11 +68,10 @@ def client(workers: int, scheduler: str | None = None):
     else:
         import dask
 
-        # forked, as the pool before Dask was, when nothing but this thread runs: the workers
-        # then start with this process's imports instead of importing numpy, numba and the
-        # physics again (2000-sample Monte Carlo on 2 workers, first call: 7.27 s spawned,
-        # 5.96 s forked; the fork pool 5.13 s). With threads of its own, a fork would copy
-        # their locks mid-use: spawned, Dask's default.
+        # forked (see _fork_is_safe) the workers start with this process's imports instead
+        # of importing numpy, numba and the physics again (2000-sample Monte Carlo on 2
+        # workers, first call: 7.27 s spawned, 5.96 s forked; the fork pool 5.13 s);
+        # otherwise spawned, Dask's default.
         # The workers' statistical profiler (a stack sample every 10 ms, for a dashboard no
         # one opens on a local cluster) costs them ~2 % of their CPU. Their event loop's
         # housekeeping is slowed for the same reason: it takes the GIL from the task thread
@@ -79,7 +79,7 @@ def client(workers: int, scheduler: str | None = None):
         # (to pause or spill a worker near its limit: a Monte Carlo task's results are
         # kilobytes); at 1 s, 2 s and 1 s a 2000-sample Monte Carlo on a cluster already up
         # went from 0.93-0.99 to 0.97-0.99 of the fork pool (docs/performance.md, section 1).
-        method = "fork" if threading.active_count() == 1 else "spawn"
+        method = "fork" if _fork_is_safe() else "spawn"
         with dask.config.set({"distributed.worker.multiprocessing-method": method,
                               "distributed.worker.profile.enabled": False,
                               "distributed.admin.tick.interval": "1s",
@@ -89,6 +89,15 @@ def client(workers: int, scheduler: str | None = None):
                                    dashboard_address=":0", silence_logs=logging.ERROR)
         _CLIENTS[key] = Client(cluster)
     return _CLIENTS[key]
+
+
+def _fork_is_safe() -> bool:
+    """Whether a fork copies no lock that another thread may hold: only this Python thread,
+    and no DDS in the process. rclpy's DDS keeps native threads (Fast DDS's shared-memory
+    watchdog, its receive threads) after its last participant is gone, which
+    ``threading.active_count`` does not see. A worker forked from such a process (a pytest
+    run whose earlier tests had started nodes in-process) once hung on a futex."""
+    return threading.active_count() == 1 and "rclpy" not in sys.modules
 
 
 def run_tasks(fn: Callable, tasks: Iterable[tuple], *, workers: int | None = None,

@@ -270,12 +270,16 @@ def test_monte_carlo_batch_equals_scalar_bit_for_bit(cfg):
                 assert batch[key][i] == one[key][0]
 
 
-def test_monte_carlo_on_dask_gives_the_serial_bits(cfg):
+def test_monte_carlo_on_dask_gives_the_serial_bits(cfg, monkeypatch):
     """3-D rows (a gamma_p each) as 3 uneven tasks on a 2-worker Dask LocalCluster (its
     address, as a remote cluster is given) = one serial batch = one-by-one runs."""
     from distributed import LocalCluster
 
+    from sstp_ros import parallel
     from sstp_ros.physics.monte_carlo import monte_carlo
+
+    clients: dict = {}  # closed before their cluster is, which would leave them reconnecting
+    monkeypatch.setattr(parallel, "_CLIENTS", clients)
 
     n = 7
     short, vp, tp = _mc_inputs(cfg, n, duration=2.0, seed=5)
@@ -284,6 +288,8 @@ def test_monte_carlo_on_dask_gives_the_serial_bits(cfg):
                       dashboard_address=":0") as cluster:
         split = monte_carlo(short, vp, tp, gamma_p=gamma_p, scheduler=cluster.scheduler_address,
                             tasks=3)
+        for dask_client in clients.values():
+            dask_client.close()
     serial = monte_carlo(short, vp, tp, workers=1, chunk=4, gamma_p=gamma_p)
     for model in ("hs", "cs"):
         for key in RESPONSE_NAMES:
