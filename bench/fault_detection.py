@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import sys
@@ -78,9 +79,12 @@ def run_case(name: str, env: dict, obs: Observer, tmp: Path) -> str:
         if victim == "ns":
             # the PS's own NS-lost hold, or the launcher's deactivation (which holds) if first
             before = len(obs.values(c.PS_STATUS_NAME))  # reports after the kill only
-            held = obs.spin_until(lambda: [(time.monotonic(), v) for v in obs.values(
-                c.PS_STATUS_NAME)[before:] if "NS lost" in v["_message"]
-                or v["state"] == "inactive"], "the PS's hold")[0]
+            try:
+                held = obs.spin_until(lambda: [(time.monotonic(), v) for v in obs.values(
+                    c.PS_STATUS_NAME)[before:] if "NS lost" in v["_message"]
+                    or v["state"] == "inactive"], "the PS's hold")[0]
+            except AssertionError:  # still print the result: it says what the PS reported
+                held = (math.nan, {"_message": "NOT SEEN by this observer within 60 s"})
         out, err = proc.communicate(timeout=300)
         exit_s = time.monotonic() - at
     finally:
