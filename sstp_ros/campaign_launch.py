@@ -20,6 +20,7 @@ from pathlib import Path
 
 import yaml
 
+from sstp_ros import contract as c
 from sstp_ros.campaign import check_out_dir, load_campaign
 from sstp_ros.hs_test import live_spec, node_env, node_spec, refuse_lock_step_rate, ros_args
 from sstp_ros.nodes.realtime import launcher_env
@@ -67,7 +68,8 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
                   "--experiment", str(experiment.resolve()), "--out", str(out.resolve()),
                   "--time-scale", repr(float(time_scale)),
                   "--watchdog-timeout", repr(float(watchdog_timeout)),
-                  "--mc-cache", str(Path(mc_cache).resolve())]
+                  "--mc-cache", str(Path(mc_cache).resolve()),
+                  "--hs-readers", str(c.hs_readers(True, live is not None))]
     if resume:
         supervisor.append("--resume")
     if ps_paced:
@@ -78,7 +80,8 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
              node_spec("recorder", ["--idle", "--sync"], env)]
     if ps == "emulator":
         ps_params = {"config": str(experiment), "ideal": ccfg.hs.ideal, "seed": 0,
-                     "time_scale": float(time_scale)}
+                     "time_scale": float(time_scale),
+                     "hs_readers": c.hs_readers(True, live is not None)}
         specs.append(node_spec("ps", ros_args(ps_params),
                                {**env, **launcher_env("ps", time_scale)}))
     if ccfg.ns is None:  # else the supervisor runs the OpenSees script per test

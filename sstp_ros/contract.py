@@ -112,6 +112,20 @@ RECORDED_QOS = QoSProfile(
 #: large enough that a recorder which keeps up never holds a step.
 RECORDER_WINDOW_STEPS = 128
 
+#: Before a test's first sample, the writer of each HS stream (the NS's commands, the PS's
+#: measurements) waits, at most this long, until it has matched as many readers as its
+#: launcher expects (``hs_readers``: the loop's other end, a recorder, a live view). A
+#: reader matches a writer on its own side first, and a launcher sees only that side (the
+#: recorder's report), while a VOLATILE writer sends nothing to a reader it has not yet
+#: discovered itself: a bag once lost a test's first 25 measurements that way. A reader that
+#: never comes does not hold the test; the bag check reports what it lacks.
+HS_READERS_WAIT_S = 3.0
+
+
+def hs_readers(recorded: bool, live: bool) -> int:
+    """The readers an HS stream's writer should have matched before its first sample."""
+    return 1 + int(recorded) + int(live)
+
 
 #: The campaign view (``docs/live.md``): the supervisor publishes, after each refit of the
 #: protocol, the campaign state as JSON (std_msgs/String) and per discrepancy a PNG of its

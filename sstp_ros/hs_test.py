@@ -424,6 +424,7 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             "test_id": test_id, "time_scale": float(opts.time_scale),
             "watchdog_timeout": float(opts.watchdog_timeout), "result_file": str(result_file),
             "recorder_window": c.RECORDER_WINDOW_STEPS if opts.record else 0,
+            "hs_readers": c.hs_readers(opts.record is not None, opts.live is not None),
             # the shipped PS runs a servo clock in real time; it then paces the test
             "ps_paced": opts.time_scale > 0 and (opts.ps == "emulator" or opts.ps_servo),
         }
@@ -490,7 +491,8 @@ def lab_specs(experiment: Path, opts: HSTestOptions, env: dict[str, str]) -> lis
         specs.append(live_spec(opts.live, env))
     if opts.ps == "emulator":
         ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed,
-                     "time_scale": float(opts.time_scale), "hardware": opts.hardware}
+                     "time_scale": float(opts.time_scale), "hardware": opts.hardware,
+                     "hs_readers": c.hs_readers(opts.record is not None, opts.live is not None)}
         specs.append(node_spec("ps", ros_args(ps_params),
                                {**env, **launcher_env("ps", opts.time_scale)}))
     if opts.record:

@@ -309,6 +309,20 @@ def test_command_answered_with_same_stamp(launch_ps, client):
 
 
 @pytest.mark.ros
+def test_first_answer_waits_for_the_expected_readers(launch_ps, client):
+    """A reader the launcher expects (a recorder) that the PS's writer has not matched yet
+    when step 1 arrives still gets step 1: the PS waits for it before its first answer."""
+    launch_ps(hs_readers=2)
+    client.activate()
+    client.send(1, [0.0003])
+    late: list[JointState] = []  # created after step 1 was sent, before any answer
+    client.node.create_subscription(JointState, c.MEASUREMENT_TOPIC, late.append, c.HS_QOS)
+    client.spin_until(lambda: client.answers(1) and late, "step 1 at both readers")
+    assert c.stamp_to_ns(late[0].header.stamp) == DT_NS
+    assert len(client.answers(1)) == 1
+
+
+@pytest.mark.ros
 def test_commands_ignored_unless_active(launch_ps, client):
     launch_ps()
     assert client.transition(Transition.TRANSITION_CONFIGURE)

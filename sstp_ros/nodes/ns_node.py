@@ -36,6 +36,7 @@ Parameters: ``config`` (experiment YAML, "" = default), ``vp``, ``tp``, ``test_i
 its first answer),
 ``result_file`` (JSON written atomically at the end, "" = none), ``diagnostics_period`` [s],
 ``recorder_window`` [steps] (0 = do not wait for a recorder), ``recorder_timeout`` [s],
+``hs_readers`` (the /hs/command readers to wait for before step 1, ``contract.hs_readers``),
 ``ps_paced`` (real time: the PS's servo clock paces the test; each command leaves as soon as
 the previous step is answered, see docs/contract.md).
 Services: ``~/start``, ``~/abort`` (std_srvs/Trigger). Status on /diagnostics; each test it
@@ -220,7 +221,7 @@ class NSNode(Node):
         for name, default in (
             ("config", ""), ("vp", 0.0), ("tp", 0.0), ("test_id", ""), ("time_scale", 0.0),
             ("watchdog_timeout", 0.1), ("match_timeout", 10.0), ("result_file", ""),
-            ("diagnostics_period", 0.5), ("recorder_window", 0),
+            ("diagnostics_period", 0.5), ("recorder_window", 0), ("hs_readers", 1),
             ("recorder_timeout", RECORDER_TIMEOUT_S), ("ps_paced", False),
         ):
             self.declare_parameter(name, default)
@@ -419,6 +420,7 @@ class NSNode(Node):
         if time_scale == 0:
             run.window_ns = max(int(p("recorder_window").value), 0) * run.dt_ns
         self._recorder_timeout_ns = round(float(p("recorder_timeout").value) * c.NS_PER_S)
+        self._readers = int(p("hs_readers").value)
         self._experiment_pub.publish(c.EXPERIMENT_TYPE(data=c.experiment_text(
             cfg.model_dump(mode="json"), test_id=run.test_id, vp=run.vp, tp=run.tp,
             time_scale=time_scale)))
@@ -470,6 +472,7 @@ class NSNode(Node):
             if time.monotonic() > deadline or self._stop_reason:
                 return False
             time.sleep(0.01)
+        runtime.wait_for_readers(self._pub, self._readers, self.get_logger(), c.COMMAND_TOPIC)
         return True
 
     def _finish(self, run: _Run, reason: str) -> None:

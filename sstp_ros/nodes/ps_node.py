@@ -26,6 +26,8 @@ Parameters: ``config`` (experiment YAML, "" = the default: actuator ids, limits,
 ``hardware`` ("emulator"), ``ideal`` and ``seed`` (emulator), ``stiffness`` (loopback
 [N/m]), ``time_scale``, ``ns_timeout`` [s], ``max_command_age`` [s] (DDS source-to-receive
 age; needs synced clocks across hosts), ``diagnostics_period`` [s]. 0 disables the last three.
+``hs_readers``: the /hs/measurement readers to wait for before a test's first answer
+(``contract.hs_readers``).
 """
 
 from __future__ import annotations
@@ -62,7 +64,7 @@ class PSNode(LifecycleNode):
         for name, default in (("config", ""), ("hardware", "emulator"), ("ideal", False),
                               ("seed", 0), ("stiffness", 4e5), ("time_scale", 0.0),
                               ("ns_timeout", 2.0), ("max_command_age", 1.0),
-                              ("diagnostics_period", 1.0)):
+                              ("diagnostics_period", 1.0), ("hs_readers", 1)):
             self.declare_parameter(name, default)
 
         self.hw = None
@@ -145,6 +147,7 @@ class PSNode(LifecycleNode):
         self._m = len(self._ids)
         self._ns_timeout_ns = round(ns_timeout * c.NS_PER_S)
         self._max_age_ns = round(float(p("max_command_age").value) * c.NS_PER_S)
+        self._readers = int(p("hs_readers").value)
         self._buf = c.JointStateBuffer(self._ids, effort=True)
         self._pub = self.hs_node.create_publisher(
             c.MEASUREMENT_TYPE, c.MEASUREMENT_TOPIC, c.HS_PUBLISHER_QOS
@@ -221,6 +224,9 @@ class PSNode(LifecycleNode):
         reason = self._limits.check_command(du, self._last_target, (ns - self._last_ns) * 1e-9)
         if reason is not None:
             return self._trip(f"refused command: {reason}")
+        if not self._last_ns:  # a test's first command: its answer must reach every reader
+            runtime.wait_for_readers(self._pub, self._readers, self.get_logger(),
+                                     c.MEASUREMENT_TOPIC)
         if self._loop is not None:
             if not self._loop.clock.push(du, stamp):
                 return  # the servo timed out (NS lost): holding, commands ignored

@@ -61,6 +61,19 @@ def warm_up(work: Callable[[], object], what: str, logger) -> None:
     threading.Thread(target=run, name=f"{what}-warm-up", daemon=True).start()
 
 
+def wait_for_readers(publisher, readers: int, logger, what: str,
+                     timeout: float = c.HS_READERS_WAIT_S) -> None:
+    """Before an HS stream's first sample: until `publisher` has matched `readers` readers
+    (``contract.HS_READERS_WAIT_S`` says why), at most `timeout` s; a shortfall is logged."""
+    deadline = time.monotonic() + timeout
+    while publisher.get_subscription_count() < readers and time.monotonic() < deadline:
+        time.sleep(0.001)
+    matched = publisher.get_subscription_count()
+    if matched < readers:
+        logger.warning(f"{what}: {matched} of {readers} readers matched after {timeout} s; "
+                       "the first samples may not reach the others")
+
+
 def pause_gc() -> None:
     """For the length of a test: collect once, freeze what exists (never scanned again) and
     stop automatic collection; a full collection of a node process takes milliseconds, which

@@ -213,9 +213,9 @@ class DDSTestRunner:
 
     def __init__(self, client: SupervisorClient, *, experiment: Path, out_dir: Path,
                  time_scale: float, watchdog_timeout: float, n_steps: int, dt_ns: int,
-                 ps_paced: bool = False):
+                 ps_paced: bool = False, hs_readers: int = 1):
         self.client, self.experiment, self.out_dir = client, experiment, out_dir
-        self.ps_paced = ps_paced
+        self.ps_paced, self.hs_readers = ps_paced, hs_readers
         self.servo = PSServoFigures(client.node)  # the totals of each real-time test
         self.time_scale, self.watchdog_timeout = time_scale, watchdog_timeout
         self.dt_ns = dt_ns
@@ -300,7 +300,7 @@ class DDSTestRunner:
             "vp": point["vp"], "tp": point["tp"], "test_id": name,
             "time_scale": float(self.time_scale), "watchdog_timeout": self.watchdog_timeout,
             "result_file": str(result_file), "recorder_window": c.RECORDER_WINDOW_STEPS,
-            "ps_paced": self.ps_paced,
+            "ps_paced": self.ps_paced, "hs_readers": self.hs_readers,
         })
 
     def run_ns(self, test_id: int, name: str, point: dict[str, float],
@@ -354,6 +354,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="real time: the PS's servo clock paces each test (NS ps_paced)")
     p.add_argument("--watchdog-timeout", type=float, default=2.0)
     p.add_argument("--mc-cache", default="runs/cache")
+    p.add_argument("--hs-readers", type=int, default=1,
+                   help="/hs/command readers the NS waits for before step 1 (contract.hs_readers)")
     args = p.parse_args(rclpy.utilities.remove_ros_args(argv))
 
     ccfg, ecfg = load_campaign(args.campaign)
@@ -376,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
         common = dict(experiment=Path(args.experiment).resolve(), out_dir=args.out,
                       time_scale=args.time_scale, watchdog_timeout=args.watchdog_timeout,
                       n_steps=n_steps, dt_ns=c.dt_to_ns(ecfg.simulation.dt),
-                      ps_paced=args.ps_paced)
+                      ps_paced=args.ps_paced, hs_readers=args.hs_readers)
         cs_runner = None
         if ccfg.ns is None:
             runner = DDSTestRunner(client, **common)
