@@ -389,7 +389,7 @@ def main(argv: list[str] | None = None) -> int:
             script = OpenSeesScript(ns_script(ccfg, args.campaign), ccfg.ns.timeout)
             backend = CampaignPsBackend(
                 client.context, ecfg, "", args.watchdog_timeout,
-                c.RECORDER_WINDOW_STEPS if args.time_scale == 0 else 0)
+                c.RECORDER_WINDOW_STEPS if args.time_scale == 0 else 0, args.hs_readers)
             backend.wait_for_ps()
             runner = OpenSeesTestRunner(client, backend, script, ecfg, **common)
             _, cs_runner = offline_runners(script, ecfg, ccfg.hs.ideal, args.out)

@@ -60,7 +60,9 @@ class DdsPsBackend:
     """A session backend over the HS contract: publish the trial, spin until its answer."""
 
     def __init__(self, context, cfg: ExperimentConfig, test_id: str, watchdog_timeout: float,
-                 recorder_window: int) -> None:
+                 recorder_window: int, readers: int = 1) -> None:
+        """``readers``: the /hs/command readers to wait for before a test's first trial
+        (``contract.hs_readers``)."""
         import rclpy
 
         from sstp_ros import contract as c
@@ -85,6 +87,7 @@ class DdsPsBackend:
                                                          c.EXPERIMENT_QOS)
         self.watchdog_ns = round(watchdog_timeout * c.NS_PER_S)
         self.window_ns = recorder_window * self.dt_ns
+        self.readers = readers
         self.step = 0  # imposed trials = the stamp of the last command in dt
         self.trip = ""
         self.recorder_note = ""
@@ -160,6 +163,10 @@ class DdsPsBackend:
         self.buf.position[:] = du
         self.buf.set_stamp(c.step_stamp(k, self.dt_ns))
         self.step, self._answer = k, None
+        if k == 1:
+            from sstp_ros.nodes.runtime import wait_for_readers
+
+            wait_for_readers(self.pub, self.readers, self.node.get_logger(), c.COMMAND_TOPIC)
         t_send = time.monotonic_ns()
         limit = t_send + (self.watchdog_ns if k > 1 else round(FIRST_ANSWER_S * c.NS_PER_S))
         self.pub.publish(self.buf.msg)
@@ -217,7 +224,8 @@ def run_site(cfg: ExperimentConfig, opts: SiteOptions) -> dict:
             servo = PSServoFigures(client.node)
             backend = DdsPsBackend(client.context, cfg, test_id, lab.watchdog_timeout,
                                    c.RECORDER_WINDOW_STEPS if lab.record and
-                                   lab.time_scale == 0 else 0)
+                                   lab.time_scale == 0 else 0,
+                                   c.hs_readers(lab.record is not None, lab.live is not None))
             session = Session(dof_map, ps_initial_tangents(cfg), backend,
                               opts.allow_iterations)
             try:
