@@ -38,8 +38,8 @@ def test_ps_killed_in_real_time_aborts_holds_exits_and_bags_open(ros_env_vars, t
     """sstp hs-test --time-scale 1: SIGKILL the PS mid-test.
 
     The NS detects it on its watchdog (its own abort report), hs-test exits 1 naming the lost
-    PS, the hs-test's own --record bag opens with one measurement per closed step (all but
-    the last, if the killed PS had not delivered it to this recorder; the result says so),
+    PS, the hs-test's own --record bag opens with the closed steps from step 1 on, in order
+    (those the killed PS had delivered to this recorder; the result says if any are missing),
     and a second recorder SIGKILLed afterwards leaves a bag readable to its last chunk that
     reindexes into a complete bag.
     """
@@ -92,13 +92,14 @@ def test_ps_killed_in_real_time_aborts_holds_exits_and_bags_open(ros_env_vars, t
     with AnyReader([clean_bag]) as reader:
         counts = {x.topic: x.msgcount for x in reader.connections}
     assert counts["/hs/command"] in (step, step + 1)  # + the unanswered one
-    # every closed step, in order, but the PS may die between delivering its last answer to
-    # the NS and to this recorder (once in 19 runs: the NS and the second recorder had step
-    # 539, this bag ended at 538): then the result says the bag is incomplete
+    # the closed steps from step 1 on, in order, with no gap; not always all of them: what
+    # the PS had not yet delivered to this recorder when it was killed is lost (its last
+    # answer once; 212 of 460 steps once, which this recorder had got late, in one burst, and
+    # the second recorder in time: docs/reliability.md), and the result must then say so
     stamps = [c.cdr_stamp_ns(m.data) for m in bag.read_messages(clean_bag)
               if m.topic == c.MEASUREMENT_TOPIC]
     assert stamps == [k * stamps[0] for k in range(1, len(stamps) + 1)]
-    assert counts["/hs/measurement"] == len(stamps) in (step, step - 1)
+    assert counts["/hs/measurement"] == len(stamps) <= step
     assert result["bag_complete"] is (len(stamps) == step), result.get("bag_note")
     # the recorder killed by SIGKILL: readable to its last chunk, then reindexed
     assert not (killed_bag / "metadata.yaml").exists()
