@@ -19,6 +19,8 @@ import rclpy
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.impl.rcutils_logger import RcutilsLogger
+from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 
 from sstp_ros import contract as c
@@ -61,7 +63,7 @@ def warm_up(work: Callable[[], object], what: str, logger) -> None:
     threading.Thread(target=run, name=f"{what}-warm-up", daemon=True).start()
 
 
-def wait_for_readers(publisher, readers: int, logger, what: str,
+def wait_for_readers(publisher: Publisher, readers: int, logger: RcutilsLogger, what: str,
                      timeout: float = c.HS_READERS_WAIT_S) -> None:
     """Before an HS stream's first sample: until `publisher` has matched `readers` readers
     (``contract.HS_READERS_WAIT_S`` says why), at most `timeout` s; a shortfall is logged."""
