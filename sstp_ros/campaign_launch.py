@@ -64,12 +64,13 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     experiment.write_text(yaml.safe_dump(ecfg.model_dump(mode="json"), sort_keys=False))
     (out / "summary.json").unlink(missing_ok=True)
     env = node_env()
+    readers = c.hs_readers(True, live is not None)  # a campaign always records
     supervisor = ["--campaign", str(Path(config).resolve()),
                   "--experiment", str(experiment.resolve()), "--out", str(out.resolve()),
                   "--time-scale", repr(float(time_scale)),
                   "--watchdog-timeout", repr(float(watchdog_timeout)),
                   "--mc-cache", str(Path(mc_cache).resolve()),
-                  "--hs-readers", str(c.hs_readers(True, live is not None))]
+                  "--hs-readers", str(readers)]
     if resume:
         supervisor.append("--resume")
     if ps_paced:
@@ -81,7 +82,7 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     if ps == "emulator":
         ps_params = {"config": str(experiment), "ideal": ccfg.hs.ideal, "seed": 0,
                      "time_scale": float(time_scale),
-                     "hs_readers": c.hs_readers(True, live is not None)}
+                     "hs_readers": readers}
         specs.append(node_spec("ps", ros_args(ps_params),
                                {**env, **launcher_env("ps", time_scale)}))
     if ccfg.ns is None:  # else the supervisor runs the OpenSees script per test

@@ -64,6 +64,12 @@ class HSTestOptions:
     hardware: str = "emulator"  # the started PS's device (``emulator``, ``loopback``, a driver)
     lock_step_rate: bool = False  # a rate-dependent specimen in lock-step, on simulated time
 
+    @property
+    def hs_readers(self) -> int:
+        """The readers each HS writer waits for before a test's first sample
+        (``contract.hs_readers``): its loop partner, a recorder, a live view."""
+        return c.hs_readers(self.record is not None, self.live is not None)
+
 
 def check_options(cfg: ExperimentConfig, opts: HSTestOptions) -> None:
     """Refuse bad input before anything is started (messages name the key)."""
@@ -424,7 +430,7 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             "test_id": test_id, "time_scale": float(opts.time_scale),
             "watchdog_timeout": float(opts.watchdog_timeout), "result_file": str(result_file),
             "recorder_window": c.RECORDER_WINDOW_STEPS if opts.record else 0,
-            "hs_readers": c.hs_readers(opts.record is not None, opts.live is not None),
+            "hs_readers": opts.hs_readers,
             # the shipped PS runs a servo clock in real time; it then paces the test
             "ps_paced": opts.time_scale > 0 and (opts.ps == "emulator" or opts.ps_servo),
         }
@@ -492,7 +498,7 @@ def lab_specs(experiment: Path, opts: HSTestOptions, env: dict[str, str]) -> lis
     if opts.ps == "emulator":
         ps_params = {"config": str(experiment), "ideal": opts.ideal, "seed": opts.seed,
                      "time_scale": float(opts.time_scale), "hardware": opts.hardware,
-                     "hs_readers": c.hs_readers(opts.record is not None, opts.live is not None)}
+                     "hs_readers": opts.hs_readers}
         specs.append(node_spec("ps", ros_args(ps_params),
                                {**env, **launcher_env("ps", opts.time_scale)}))
     if opts.record:

@@ -225,7 +225,7 @@ def run_site(cfg: ExperimentConfig, opts: SiteOptions) -> dict:
             backend = DdsPsBackend(client.context, cfg, test_id, lab.watchdog_timeout,
                                    c.RECORDER_WINDOW_STEPS if lab.record and
                                    lab.time_scale == 0 else 0,
-                                   c.hs_readers(lab.record is not None, lab.live is not None))
+                                   lab.hs_readers)
             session = Session(dof_map, ps_initial_tangents(cfg), backend,
                               opts.allow_iterations)
             try:
