@@ -38,10 +38,12 @@ def test_ps_killed_in_real_time_aborts_holds_exits_and_bags_open(ros_env_vars, t
     """sstp hs-test --time-scale 1: SIGKILL the PS mid-test.
 
     The NS detects it on its watchdog (its own abort report), hs-test exits 1 naming the lost
-    PS, the hs-test's own --record bag opens with the closed steps from step 1 on, in order
-    (those the killed PS had delivered to this recorder; the result says if any are missing),
-    and a second recorder SIGKILLed afterwards leaves a bag readable to its last chunk that
-    reindexes into a complete bag.
+    PS, the hs-test's own --record bag holds every closed step from step 1 on, in order (but
+    the last answer, if the PS died delivering it), and a second recorder SIGKILLed afterwards
+    leaves a bag readable to its last chunk that reindexes into a complete bag. (A recorder
+    that missed a sample accepts the next ~255 and then waits for the writer's heartbeat to
+    repair it; at Fast DDS's default of 3 s, a PS killed meanwhile once took 212 steps with it,
+    hence config/fastdds_profile.xml's 0.1 s, and docs/reliability.md.)
     """
     from rosbags.highlevel import AnyReader
 
@@ -92,14 +94,13 @@ def test_ps_killed_in_real_time_aborts_holds_exits_and_bags_open(ros_env_vars, t
     with AnyReader([clean_bag]) as reader:
         counts = {x.topic: x.msgcount for x in reader.connections}
     assert counts["/hs/command"] in (step, step + 1)  # + the unanswered one
-    # the closed steps from step 1 on, in order, with no gap; not always all of them: what
-    # the PS had not yet delivered to this recorder when it was killed is lost (its last
-    # answer once; 212 of 460 steps once, which this recorder had got late, in one burst, and
-    # the second recorder in time: docs/reliability.md), and the result must then say so
+    # the closed steps from step 1 on, in order, with no gap; the last one may be missing
+    # (the PS died between its answer to the NS and to the recorder, once in 19 runs), and
+    # the result must then say so
     stamps = [c.cdr_stamp_ns(m.data) for m in bag.read_messages(clean_bag)
               if m.topic == c.MEASUREMENT_TOPIC]
     assert stamps == [k * stamps[0] for k in range(1, len(stamps) + 1)]
-    assert counts["/hs/measurement"] == len(stamps) <= step
+    assert step - 1 <= counts["/hs/measurement"] == len(stamps) <= step, result.get("bag_note")
     assert result["bag_complete"] is (len(stamps) == step), result.get("bag_note")
     # the recorder killed by SIGKILL: readable to its last chunk, then reindexed
     assert not (killed_bag / "metadata.yaml").exists()
