@@ -33,6 +33,11 @@ CALL_TIMEOUT = 15.0  # s, any single service call (discovery on a loaded 2-core 
 DRAIN_S = 0.3  # s: what a failed test gives the recorder to take the last samples
 PS_REAP_S = 0.5  # s: how long a PS the NS lost may take to be reaped, if it was killed
 BAG_WAIT_S = 10.0  # s: longest wait for a syncing recorder to report a test's last step
+#: s: once the PS is dead, how long the recorder's report may stand still before the launcher
+#: stops waiting for the last step: what the dead PS had not delivered cannot come any more,
+#: a gap the live NS still repairs takes a writer heartbeat (0.1 s,
+#: config/fastdds_profile.xml), and a recorder still taking a backlog reports every 0.02 s
+RECORDER_STALL_S = 1.0
 #: s: how long an optional PS service (``reset_specimen``) may take to show up once the PS's
 #: lifecycle services answer (they are discovered together; this only bounds the wait)
 OPTIONAL_SERVICE_S = 2.0
@@ -308,29 +313,38 @@ class LabClient:
         self._recorded = (msg.frame_id, c.stamp_to_ns(msg.stamp), info["source_timestamp"])
 
     def wait_bag(self, test_id: str, stamp_ns: int, since_ns: int,
-                 timeout: float = BAG_WAIT_S) -> bool:
+                 timeout: float = BAG_WAIT_S, stall: float | None = None) -> bool:
         """The drain handshake: spin until the (``--sync``) recorder reports that it holds
         test `test_id` up to `stamp_ns`, in a report sent after `since_ns` (wall clock, ns),
-        so a bag is closed only once it holds the last step. False after `timeout` (the bag
-        check then gives the counts)."""
+        so a bag is closed only once it holds the last step. False after `timeout`, or once
+        its report has stood still for `stall` s (the bag check then gives the counts)."""
         deadline = time.monotonic() + timeout
+        last, changed = self._recorded, time.monotonic()
         while time.monotonic() < deadline:
             got = self._recorded
             if got is not None and got[0] == test_id and got[1] >= stamp_ns \
                     and got[2] >= since_ns:
                 return True
+            if got != last:
+                last, changed = got, time.monotonic()
+            elif stall is not None and time.monotonic() - changed > stall:
+                return False
             self.executor.spin_once(timeout_sec=0.02)
         return False
 
-    def finish_recording(self, result: dict, test_id: str, dt_ns: int, since_ns: int) -> None:
+    def finish_recording(self, result: dict, test_id: str, dt_ns: int, since_ns: int,
+                         ps_dead: bool = False) -> None:
         """After a test: wait for the recorder to hold its last closed step (no step closed:
-        a short drain)."""
+        a short drain); for a dead PS, only while the recorder still makes progress."""
         steps = int(result.get("step") or 0)
         if not steps:
             self.drain(DRAIN_S)
-        elif not self.wait_bag(test_id, steps * dt_ns, since_ns):
-            result["recorder_drain_note"] = (f"the recorder did not report step {steps} "
-                                             f"within {BAG_WAIT_S:g} s")
+        elif not self.wait_bag(test_id, steps * dt_ns, since_ns,
+                               stall=RECORDER_STALL_S if ps_dead else None):
+            result["recorder_drain_note"] = (
+                f"the recorder did not report step {steps} " + (
+                    f"and stood still for {RECORDER_STALL_S:g} s after the PS died"
+                    if ps_dead else f"within {BAG_WAIT_S:g} s"))
 
     def start_ns(self) -> None:
         from std_srvs.srv import Trigger
@@ -535,7 +549,7 @@ def end_test(client: LabClient, servo: PSServoFigures, procs: dict[str, NodeProc
     result.update(servo.values)
     result["ps_status"] = client.ps_status()
     if opts.record and procs["recorder"].alive():  # a dead one is in node_exits
-        client.finish_recording(result, test_id, dt_ns, since_ns)
+        client.finish_recording(result, test_id, dt_ns, since_ns, ps_dead=not ps_alive)
     if release is not None:
         release()
     client.close()

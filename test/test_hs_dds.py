@@ -231,3 +231,37 @@ def test_a_bag_that_lost_samples_says_so(tmp_path):
     assert (died["bag_commands"], died["bag_measurements"]) == (5, 5)
     missing = recorded_streams(tmp_path / "never_closed", 5, dt_ns)
     assert not missing["bag_complete"] and "never_closed" in missing["bag_note"]
+
+
+class _Recorder:
+    """What ``LabClient.wait_bag`` reads: the recorder's last /hs/recorded report, advanced
+    by one step per spin for `advancing` spins, then standing still (as after a dead PS's
+    lost last answer)."""
+
+    def __init__(self, advancing: int) -> None:
+        self._recorded = ("t", 0, 1)
+        self.left = advancing
+        self.executor = self
+
+    def spin_once(self, timeout_sec: float) -> None:
+        time.sleep(timeout_sec)
+        if self.left:
+            self.left -= 1
+            self._recorded = ("t", self._recorded[1] + 1, 1)
+
+
+def test_the_bag_wait_after_a_dead_ps_ends_once_the_recorder_stands_still():
+    """With a dead PS the launcher waits for the last step only while the recorder's report
+    moves (``stall``); without one, for the whole timeout."""
+    from sstp_ros.hs_test import LabClient
+
+    moving = _Recorder(advancing=30)  # 0.6 s of progress, then the last step arrives
+    assert LabClient.wait_bag(moving, "t", 30, 0, timeout=5.0, stall=0.3)
+    stuck = _Recorder(advancing=30)  # the same progress, one step short
+    start = time.monotonic()
+    assert not LabClient.wait_bag(stuck, "t", 31, 0, timeout=60.0, stall=0.3)
+    assert stuck.left == 0 and time.monotonic() - start < 30.0  # the stall ended it
+    patient = _Recorder(advancing=30)
+    start = time.monotonic()
+    assert not LabClient.wait_bag(patient, "t", 31, 0, timeout=1.5)
+    assert time.monotonic() - start >= 1.5
