@@ -8,7 +8,8 @@
      default. A recorder that fell behind for 0.3 s in a 1 kHz test therefore stopped
      receiving 255 samples later, for up to 3 s, and a PS killed meanwhile took ~345
      measurements with it (docs/reliability.md). A heartbeat every 0.1 s repairs such a gap
-     before the window fills. Heartbeats go out only while a reader has not acknowledged. -->
+     before the window fills; in 1 kHz tests it cost no measurable latency
+     (docs/reliability.md). -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="sstp_participant" is_default_profile="true">
     <rtps>
