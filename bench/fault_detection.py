@@ -10,11 +10,9 @@ fault and prints, from the nodes' own reports (CLOCK_MONOTONIC, shared by the pr
 - NS SIGKILLed (real time): when the PS's "NS lost" hold reached an observer, and the
   silence the PS reports;
 - recorder SIGKILLed (real time and lock-step): whether the test went on, when the launcher
-  reported the exit, the NS's recorder note, and what the bag check says;
-- recorder frozen (SIGSTOP, SIGCONT after 0.3 s or 2 s; real time, 0.1 s watchdog): whether
-  the test went on, and what the bag check says (a writer keeps 1 s of samples to repair).
+  reported the exit, the NS's recorder note, and what the bag check says.
 
-Beside the watchdog (``--watchdog-timeout``, 0.1 s; 2 s in the recorder-kill cases) and a bare
+Beside the watchdog (``--watchdog-timeout``, 0.1 s; 2 s in the recorder cases) and a bare
 UDP round trip of the same run (sstp_ros.udp_floor), with the load average. Figures, never
 assertions.
 
@@ -46,15 +44,13 @@ from sstp_ros.udp_floor import measure as udp_floor  # noqa: E402
 
 WATCHDOG = 0.1
 RELAXED_WATCHDOG = 2.0
-#: case -> (victim, signal, time scale[, s until SIGCONT])
+#: case -> (victim, signal, time scale)
 CASES = {
     "ps-kill-rt": ("ps", signal.SIGKILL, 1.0), "ps-kill-ls": ("ps", signal.SIGKILL, 0.0),
     "ps-stop-rt": ("ps", signal.SIGSTOP, 1.0), "ps-stop-ls": ("ps", signal.SIGSTOP, 0.0),
     "ns-kill-rt": ("ns", signal.SIGKILL, 1.0),
     "recorder-kill-rt": ("recorder", signal.SIGKILL, 1.0),
     "recorder-kill-ls": ("recorder", signal.SIGKILL, 0.0),
-    "recorder-freeze-0.3-rt": ("recorder", signal.SIGSTOP, 1.0, 0.3),
-    "recorder-freeze-2-rt": ("recorder", signal.SIGSTOP, 1.0, 2.0),
 }
 
 
@@ -65,11 +61,10 @@ def running_step(obs: Observer, test_id: str) -> int:
 
 
 def run_case(name: str, env: dict, obs: Observer, tmp: Path) -> str:
-    victim, sig, time_scale, *freeze = CASES[name]
+    victim, sig, time_scale = CASES[name]
     pid_file, bag = tmp / f"{name}.pids", tmp / f"{name}.bag"
-    # a dead recorder must not stop the test: a watchdog a loaded machine never trips (a
-    # frozen one neither, and the loops' own watchdog stays: it must not disturb them)
-    watchdog = RELAXED_WATCHDOG if victim == "recorder" and not freeze else WATCHDOG
+    # a dead recorder must not stop the test: a watchdog a loaded machine never trips
+    watchdog = RELAXED_WATCHDOG if victim == "recorder" else WATCHDOG
     proc = sstp(env, "hs-test", "--json", "--config", str(experiment(tmp)), "--vp", "0.44",
                 "--tp", "2.2", "--time-scale", repr(time_scale), "--watchdog-timeout",
                 repr(watchdog), "--pid-file", str(pid_file), "--record", str(bag))
@@ -80,9 +75,6 @@ def run_case(name: str, env: dict, obs: Observer, tmp: Path) -> str:
         obs.spin_until(lambda: running_step(obs, test_id) > 300, "a running test")
         at = time.monotonic()
         os.kill(pids[victim], sig)
-        if freeze:
-            time.sleep(freeze[0])
-            os.kill(pids[victim], signal.SIGCONT)
         held = None
         if victim == "ns":
             # the PS's own NS-lost hold, or the launcher's deactivation (which holds) if first

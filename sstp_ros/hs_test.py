@@ -341,10 +341,9 @@ class LabClient:
             self.drain(DRAIN_S)
         elif not self.wait_bag(test_id, steps * dt_ns, since_ns,
                                stall=RECORDER_STALL_S if ps_dead else None):
-            result["recorder_drain_note"] = (
-                f"the recorder did not report step {steps} " + (
-                    f"and stood still for {RECORDER_STALL_S:g} s after the PS died"
-                    if ps_dead else f"within {BAG_WAIT_S:g} s"))
+            waited = (f"and stood still for {RECORDER_STALL_S:g} s after the PS died" if ps_dead
+                      else f"within {BAG_WAIT_S:g} s")
+            result["recorder_drain_note"] = f"the recorder did not report step {steps} {waited}"
 
     def start_ns(self) -> None:
         from std_srvs.srv import Trigger

@@ -234,34 +234,31 @@ def test_a_bag_that_lost_samples_says_so(tmp_path):
 
 
 class _Recorder:
-    """What ``LabClient.wait_bag`` reads: the recorder's last /hs/recorded report, advanced
-    by one step per spin for `advancing` spins, then standing still (as after a dead PS's
-    lost last answer)."""
+    """What ``LabClient.wait_bag`` reads: the recorder's last /hs/recorded report. Each spin
+    takes at least its timeout and plays the next of `script`: True advances the report one
+    step, False leaves it standing still; after the script it stands still."""
 
-    def __init__(self, advancing: int) -> None:
+    def __init__(self, script: list[bool]) -> None:
         self._recorded = ("t", 0, 1)
-        self.left = advancing
+        self.script = list(script)
         self.executor = self
 
     def spin_once(self, timeout_sec: float) -> None:
         time.sleep(timeout_sec)
-        if self.left:
-            self.left -= 1
+        if self.script and self.script.pop(0):
             self._recorded = ("t", self._recorded[1] + 1, 1)
 
 
 def test_the_bag_wait_after_a_dead_ps_ends_once_the_recorder_stands_still():
-    """With a dead PS the launcher waits for the last step only while the recorder's report
-    moves (``stall``); without one, for the whole timeout."""
+    """With a dead PS (``stall``) the launcher waits for the last step only while the
+    recorder's report moves; without, through a pause, until the step arrives. Each spin
+    lasts >= 0.02 s, so 25 still spins are >= 0.5 s: longer than a 0.3 s stall, always."""
     from sstp_ros.hs_test import LabClient
 
-    moving = _Recorder(advancing=30)  # 0.6 s of progress, then the last step arrives
-    assert LabClient.wait_bag(moving, "t", 30, 0, timeout=5.0, stall=0.3)
-    stuck = _Recorder(advancing=30)  # the same progress, one step short
-    start = time.monotonic()
-    assert not LabClient.wait_bag(stuck, "t", 31, 0, timeout=60.0, stall=0.3)
-    assert stuck.left == 0 and time.monotonic() - start < 30.0  # the stall ended it
-    patient = _Recorder(advancing=30)
-    start = time.monotonic()
-    assert not LabClient.wait_bag(patient, "t", 31, 0, timeout=1.5)
-    assert time.monotonic() - start >= 1.5
+    moving = [True] * 30
+    assert LabClient.wait_bag(_Recorder(moving), "t", 30, 0, timeout=60.0, stall=0.3)
+    paused = [True] * 15 + [False] * 25 + [True] * 15  # stands still >= 0.5 s, then goes on
+    assert LabClient.wait_bag(_Recorder(paused), "t", 30, 0, timeout=60.0)
+    stopped = _Recorder(paused)
+    assert not LabClient.wait_bag(stopped, "t", 30, 0, timeout=60.0, stall=0.3)
+    assert stopped._recorded[1] == 15 and stopped.script  # ended in the pause, by the stall
