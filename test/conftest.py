@@ -40,7 +40,15 @@ def ros_env_vars(ros_domain_id: int) -> dict[str, str]:
 
 @pytest.fixture
 def rclpy_context(ros_env_vars: dict[str, str], ros_domain_id: int) -> Iterator[object]:
-    """A private rclpy Context (not the global one), shut down after the test."""
+    """A private rclpy Context (not the global one), shut down after the test.
+
+    Garbage the test left (a node or client in a reference cycle) is collected while the
+    context still runs: a fresh-clone run hung when the collector, later, in a test without
+    ROS, finalised an rclpy client of a context already shut down (``rcl_client_fini`` ->
+    Fast DDS ``ResourceEvent::unregister_timer``, waiting forever on a condition variable).
+    """
+    import gc
+
     import rclpy
     from rclpy.context import Context
 
@@ -49,6 +57,7 @@ def rclpy_context(ros_env_vars: dict[str, str], ros_domain_id: int) -> Iterator[
     try:
         yield ctx
     finally:
+        gc.collect()
         rclpy.try_shutdown(context=ctx)
 
 
