@@ -1,16 +1,19 @@
 """A frozen recorder in a 1 kHz real-time ``sstp hs-test --record`` (docs/reliability.md).
 
-Each run: the hs-test's recorder is SIGSTOPped ``--at`` s after the PID file names it, gets
-SIGCONT ``--freeze`` s later (0: never frozen), and the PS is SIGKILLed ``--kill-after`` s
-after that (negative: never). Printed per run, beside a bare UDP round trip at 1 kHz measured
-just before it (sstp_ros.udp_floor): how the test ended, the bag's measurements against the
-closed steps, the step where the bag's measurements stop behind the freeze (a reader that
-missed a sample takes ~255 more, then waits for the writer's heartbeat), and the loop's
-latency, jitter and late steps. ``--profile`` runs every process with another Fast DDS
-profile (e.g. the one before a change: ``git show REV:config/fastdds_profile.xml > old.xml``).
-Figures, never assertions.
+Each run: the hs-test's recorder (``--victim launcher``: the hs-test process itself, as Ctrl-Z
+would) is SIGSTOPped ``--at`` s after the PID file names it, gets SIGCONT ``--freeze`` s later
+(0: never frozen), ``--cycles`` times ``--gap`` s apart, and the PS is SIGKILLed
+``--kill-after`` s after that (negative: never). Printed per run, beside a bare UDP round trip
+at 1 kHz measured just before it (sstp_ros.udp_floor): how the test ended, the bag's
+measurements against the closed steps, the step where the bag's measurements stop behind the
+freeze (a reader that missed a sample takes ~255 more, then waits for the writer's heartbeat),
+and the loop's latency, jitter and late steps. ``--profile`` runs every process with another
+Fast DDS profile (e.g. the one before a change: ``git show REV:config/fastdds_profile.xml >
+old.xml``). Figures, never assertions.
 
-    python bench/recorder_freeze.py [--runs 3] [--freeze 0.3] [--kill-after 0.3] [--profile F]
+    python bench/recorder_freeze.py [--runs 3] [--freeze 0.3] [--cycles 1] [--gap 0.05]
+        [--kill-after 0.3] [--watchdog 0.1] [--victim recorder|launcher]
+        [--profile F]
 """
 
 from __future__ import annotations
@@ -51,15 +54,21 @@ def run(args: argparse.Namespace, env: dict, tmp: Path, k: int) -> str:
     floor = udp_floor(1000.0, 2.0)["floor_rtt_p50_ms"]
     pid_file, bag_dir = tmp / f"run{k}.pids", tmp / f"run{k}.bag"
     proc = sstp(env, "hs-test", "--json", "--vp", "0.44", "--tp", "2.2", "--time-scale", "1",
-                "--watchdog-timeout", "0.1", "--pid-file", str(pid_file),
+                "--watchdog-timeout", repr(args.watchdog), "--pid-file", str(pid_file),
                 "--record", str(bag_dir))
     try:
         pids = wait_pids(pid_file, {"ns", "ps", "recorder"}, proc)
         time.sleep(args.at)
-        if args.freeze > 0:
-            os.kill(pids["recorder"], signal.SIGSTOP)
-            time.sleep(args.freeze)
-            os.kill(pids["recorder"], signal.SIGCONT)
+        for cycle in range(args.cycles if args.freeze > 0 else 0):
+            if cycle:
+                time.sleep(args.gap)
+            victim = proc.pid if args.victim == "launcher" else pids["recorder"]
+            try:
+                os.kill(victim, signal.SIGSTOP)
+                time.sleep(args.freeze)
+                os.kill(victim, signal.SIGCONT)
+            except ProcessLookupError:  # the test ended (an abort): nothing left to freeze
+                break
         if args.kill_after >= 0:
             time.sleep(args.kill_after)
             os.kill(pids["ps"], signal.SIGKILL)
@@ -93,16 +102,24 @@ def main() -> int:
     p.add_argument("--runs", type=int, default=3)
     p.add_argument("--at", type=float, default=2.5, help="s after the PID file, to the freeze")
     p.add_argument("--freeze", type=float, default=0.3, help="s frozen (0: no freeze)")
+    p.add_argument("--victim", choices=("recorder", "launcher"), default="recorder",
+                   help="the process frozen: the recorder, or hs-test itself (Ctrl-Z)")
+    p.add_argument("--watchdog", type=float, default=0.1, help="the NS's watchdog, s")
+    p.add_argument("--cycles", type=int, default=1, help="freezes per run")
+    p.add_argument("--gap", type=float, default=0.05, help="s between two freezes")
     p.add_argument("--kill-after", type=float, default=0.3,
                    help="s after SIGCONT to SIGKILL the PS (negative: no kill)")
-    p.add_argument("--profile", type=Path, default=None, help="Fast DDS profile for all nodes")
+    p.add_argument("--profile", type=Path, default=None,
+                   help="Fast DDS profile for all nodes (a profile other than the project's "
+                   "keeps the recorder on shared memory: ros_env.listen_over_udp)")
     args = p.parse_args()
     env = ros_env.isolated_env(ros_env.domain_id_for())
     env["PYTHONPATH"] = str(ROOT)
     if args.profile is not None:
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(args.profile.resolve())
-    print(f"profile {env['FASTRTPS_DEFAULT_PROFILES_FILE']}; freeze {args.freeze} s at "
-          f"{args.at} s, PS kill {args.kill_after} s after", flush=True)
+    print(f"profile {env['FASTRTPS_DEFAULT_PROFILES_FILE']}; {args.victim} frozen "
+          f"{args.freeze} s x {args.cycles} ({args.gap} s apart) from {args.at} s, watchdog "
+          f"{args.watchdog} s, PS kill {args.kill_after} s after", flush=True)
     with tempfile.TemporaryDirectory(prefix="sstp-freeze-") as tmp:
         for k in range(1, args.runs + 1):
             print(run(args, env, Path(tmp), k), flush=True)

@@ -9,7 +9,13 @@
      receiving 255 samples later, for up to 3 s, and a PS killed meanwhile took ~345
      measurements with it (docs/reliability.md). A heartbeat every 0.1 s repairs such a gap
      before the window fills; in 1 kHz tests it cost no measurable latency
-     (docs/reliability.md). -->
+     (docs/reliability.md). A service answers only once its response writer has matched the
+     client's response reader, waiting at most the writer's max_blocking_time (rmw_fastrtps,
+     rmw_send_response; 100 ms by default), else drops the answer ("client will not receive
+     response") and the client waits for nothing: a resumed campaign's first /ps/get_state
+     was lost so. 3 s, the participant lease, covers the late discoveries seen here. A
+     KEEP_LAST writer (every HS stream) never blocks on a full history, so the loop is not
+     affected. -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="sstp_participant" is_default_profile="true">
     <rtps>
@@ -22,6 +28,9 @@
     </rtps>
   </participant>
   <data_writer profile_name="sstp_writer" is_default_profile="true">
+    <qos>
+      <reliability><max_blocking_time><sec>3</sec></max_blocking_time></reliability>
+    </qos>
     <times>
       <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
     </times>

@@ -51,6 +51,7 @@ def domain_in_use(domain_id: int) -> bool:
 
 
 FASTDDS_PROFILE = Path(__file__).resolve().parent.parent / "config" / "fastdds_profile.xml"
+LISTENER_PROFILE = FASTDDS_PROFILE.with_name("fastdds_udp_localhost.xml")
 
 
 def with_dds_defaults(env: dict[str, str]) -> dict[str, str]:
@@ -60,6 +61,34 @@ def with_dds_defaults(env: dict[str, str]) -> dict[str, str]:
     if FASTDDS_PROFILE.exists():
         env.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
     return env
+
+
+def listen_over_udp(environ: dict[str, str] | None = None) -> str:
+    """Take a listener's DDS participant (recorder, live view) off shared memory; call it
+    before ``rclpy.init``. Returns what it did, for the node's log ("" if nothing).
+
+    With Fast DDS's shared memory, a writer locks the reader's port on every sample, and a
+    reader process frozen while it holds that lock (SIGSTOP, Ctrl-Z, a debugger) blocks the
+    writer: a frozen recorder stopped the NS's and the PS's loops (docs/reliability.md). Over
+    UDP a frozen listener only falls behind. Under LOCALHOST discovery rmw_fastrtps always adds
+    shared memory, so the listener emulates LOCALHOST in its own profile instead; elsewhere
+    Fast DDS's built-in transports are limited to UDPv4. A lab's own profile, or another
+    RMW, is left alone.
+    """
+    env = os.environ if environ is None else environ
+    if env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
+        return ""
+    profile = env.get("FASTRTPS_DEFAULT_PROFILES_FILE")
+    if profile is not None and Path(profile).resolve() not in (FASTDDS_PROFILE,
+                                                               LISTENER_PROFILE):
+        return f"the Fast DDS profile {profile} is kept, with its transports"
+    if env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST" or profile is not None and (
+            Path(profile).resolve() == LISTENER_PROFILE):
+        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(LISTENER_PROFILE)
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
+        return f"UDP on localhost only, no shared memory ({LISTENER_PROFILE.name})"
+    env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+    return "UDPv4 only, no shared memory"
 
 
 def isolated_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, str]:

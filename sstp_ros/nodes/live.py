@@ -50,7 +50,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 
 from sstp_ros import contract as c
-from sstp_ros import msg_definitions
+from sstp_ros import msg_definitions, ros_env
 from sstp_ros.arguments import Parser, positive_float, positive_int, regex, tcp_port
 from sstp_ros.nodes.recorder import (
     MATCH_CHECK_PERIOD,
@@ -345,12 +345,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     url = f"ws://{args.host}:{server.port}"
     sys.setswitchinterval(SWITCH_INTERVAL_S)
+    transport = ros_env.listen_over_udp()  # a frozen viewer bridge must not block the loop
     rclpy.init(args=argv)
     try:
         node = LiveBridge(select, url, queue_full, viewers, latest, channels, depth=args.depth,
                           discovery_period=args.discovery_period)
-        spin_until_shutdown(node, NODE_NAME, banner=f"live view on {url} (Foxglove: Open "
-                            "connection > Foxglove WebSocket)")
+        spin_until_shutdown(node, NODE_NAME, banner="; ".join(filter(None, (
+            f"live view on {url} (Foxglove: Open connection > Foxglove WebSocket)",
+            transport))))
         level, message, values = node.status()
         print(f"live closed: {values['received']} messages bridged, {values['lost']} lost, "
               f"{values['viewer_queue_full_events']} viewer-queue-full events", flush=True)

@@ -45,7 +45,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.utilities import remove_ros_args
 from std_srvs.srv import Trigger
 
-from sstp_ros import bag
+from sstp_ros import bag, ros_env
 from sstp_ros import contract as c
 from sstp_ros.arguments import Parser, non_negative_float, positive_float, positive_int
 from sstp_ros.msg_definitions import DefinitionNotFoundError
@@ -498,6 +498,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     out = None if args.idle else (args.output or default_bag_dir())
     sys.setswitchinterval(runtime.SWITCH_INTERVAL_S)  # the writer thread never stalls a take
+    transport = ros_env.listen_over_udp()  # a frozen recorder must not block the loop
     # rclpy's SIGINT/SIGTERM handlers before the bag exists: a launcher stopping the recorder
     # at any moment after this gets a closed bag (Python's own SIGTERM would kill it unclosed)
     rclpy.init(args=argv)
@@ -508,7 +509,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         sync=args.sync)
         runtime.spin_until_shutdown(node, NODE_NAME, data_node=node.data_node,
                                     batch_s=args.take_period,
-                                    banner=f"recording to {out or '(idle until ~/split)'}")
+                                    banner="; ".join(filter(None, (
+                                        f"recording to {out or '(idle until ~/split)'}",
+                                        transport))))
     except (KeyboardInterrupt, NotInitializedException):  # a signal before the node was up
         if rclpy.ok():
             raise

@@ -13,6 +13,8 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 from reliability_util import TP, VP, WAIT, Observer, experiment, sstp, wait_pids
@@ -94,14 +96,15 @@ def test_ps_killed_in_real_time_aborts_holds_exits_and_bags_open(ros_env_vars, t
     with AnyReader([clean_bag]) as reader:
         counts = {x.topic: x.msgcount for x in reader.connections}
     assert counts["/hs/command"] in (step, step + 1)  # + the unanswered one
-    # the closed steps from step 1 on, in order, with no gap; the last one may be missing
-    # (the PS died between its answer to the NS and to the recorder, once in 19 runs), and
-    # the result must then say so
+    # the closed steps from step 1 on, in order, with no gap. The end may differ by one: the
+    # PS died between its answers to the NS (shared memory) and to the recorder (UDP), either
+    # way round (the last closed step missing: once in 19 runs; the answer the NS never got
+    # recorded: once, 2026-12-21), and the result says what the bag holds of steps 1..step
     stamps = [c.cdr_stamp_ns(m.data) for m in bag.read_messages(clean_bag)
               if m.topic == c.MEASUREMENT_TOPIC]
     assert stamps == [k * stamps[0] for k in range(1, len(stamps) + 1)]
-    assert step - 1 <= counts["/hs/measurement"] == len(stamps) <= step, result.get("bag_note")
-    assert result["bag_complete"] is (len(stamps) == step), result.get("bag_note")
+    assert step - 1 <= counts["/hs/measurement"] == len(stamps) <= step + 1
+    assert result["bag_complete"] is (len(stamps) >= step), result.get("bag_note")
     # the recorder killed by SIGKILL: readable to its last chunk, then reindexed
     assert not (killed_bag / "metadata.yaml").exists()
     recovered = list(bag.read_messages(killed_bag, tolerant=True))
@@ -170,9 +173,13 @@ def test_ns_killed_ps_holds_and_reports_on_diagnostics(ros_env_vars, tmp_path, r
           f"{applied} commands applied, none after")
 
 
-def _hs_test_with_fault(env: dict, tmp_path, obs: Observer, victim: str, sig: int,
+def _signal(victim: str, sig: int) -> Callable[[dict], None]:
+    return lambda pids: os.kill(pids[victim], sig)
+
+
+def _hs_test_with_fault(env: dict, tmp_path, obs: Observer, fault: Callable[[dict], None],
                         *args: str) -> tuple[int, dict, str]:
-    """``sstp hs-test --json --record`` with `sig` sent to node `victim` past step 300."""
+    """``sstp hs-test --json --record`` with ``fault(pids)`` past step 300."""
     import json
 
     pid_file = tmp_path / "pids.json"
@@ -181,7 +188,7 @@ def _hs_test_with_fault(env: dict, tmp_path, obs: Observer, victim: str, sig: in
     try:
         pids = wait_pids(pid_file, {"ns", "ps", "recorder"}, proc)
         obs.spin_until(lambda: _running_step(obs) > 300, "a running test")
-        os.kill(pids[victim], sig)
+        fault(pids)
         out, err = proc.communicate(timeout=WAIT)
     finally:
         if proc.poll() is None:
@@ -199,7 +206,8 @@ def test_frozen_ps_in_lock_step_ends_on_the_watchdog_with_its_state(ros_env_vars
     the stopped PS is still shut down by the launcher."""
     obs = Observer(rclpy_context)
     try:
-        rc, result, err = _hs_test_with_fault(ros_env_vars, tmp_path, obs, "ps", signal.SIGSTOP,
+        rc, result, err = _hs_test_with_fault(ros_env_vars, tmp_path, obs,
+                                              _signal("ps", signal.SIGSTOP),
                                               "--watchdog-timeout", "1.0")
     finally:
         obs.close()
@@ -224,7 +232,7 @@ def test_dead_recorder_in_real_time_is_reported_and_the_test_goes_on(ros_env_var
     obs = Observer(rclpy_context)
     try:
         rc, result, err = _hs_test_with_fault(
-            ros_env_vars, tmp_path, obs, "recorder", signal.SIGKILL, "--config",
+            ros_env_vars, tmp_path, obs, _signal("recorder", signal.SIGKILL), "--config",
             str(experiment(tmp_path, simulation={"duration": 6.0})), "--time-scale", "1",
             "--watchdog-timeout", "2.0")
     finally:
@@ -237,3 +245,39 @@ def test_dead_recorder_in_real_time_is_reported_and_the_test_goes_on(ros_env_var
     assert result["bag_measurements"] < result["steps"]
     assert list(result["startup_s"]) == ["launcher", "client", "nodes", "ps_lifecycle",
                                          "recorder_match", "ns_match", "first_step", "total"]
+
+
+@pytest.mark.ros(limit=120)
+def test_frozen_recorder_in_real_time_does_not_stop_the_test(ros_env_vars, tmp_path,
+                                                             rclpy_context):
+    """SIGSTOP the recorder 20 times for 0.15 s (over the 0.1 s watchdog), 0.3 s apart, mid-test
+    (real time): the test completes. The recorder runs without shared memory (no ``dds.shm``
+    thread; the PS has them): a recorder frozen while it held its shared-memory port's lock
+    blocked the PS's and the NS's writers: 6 of 12 runs with 30 such freezes ended "PS lost"
+    on shared memory, 0 of 9 over UDP (``bench/recorder_freeze.py``, docs/reliability.md)."""
+    from sstp_ros.cli import EXIT_INCOMPLETE_BAG
+
+    threads: dict[str, set[str]] = {}
+
+    def freeze(pids: dict) -> None:
+        for name in ("recorder", "ps"):
+            tasks = Path(f"/proc/{pids[name]}/task")
+            threads[name] = {(t / "comm").read_text().strip() for t in tasks.iterdir()}
+        for _ in range(20):
+            os.kill(pids["recorder"], signal.SIGSTOP)
+            time.sleep(0.15)
+            os.kill(pids["recorder"], signal.SIGCONT)
+            time.sleep(0.3)
+
+    obs = Observer(rclpy_context)
+    try:
+        rc, result, err = _hs_test_with_fault(
+            ros_env_vars, tmp_path, obs, freeze, "--config",
+            str(experiment(tmp_path, simulation={"duration": 10.0})), "--time-scale", "1",
+            "--watchdog-timeout", "0.1")
+    finally:
+        obs.close()
+    assert not {t for t in threads["recorder"] if t.startswith("dds.shm")}, threads
+    assert {t for t in threads["ps"] if t.startswith("dds.shm")}, threads
+    assert result["ok"] and result["step"] == result["steps"] == 10000, result["reason"]
+    assert rc in (0, EXIT_INCOMPLETE_BAG) and result["bag_complete"] == (rc == 0), err[-2000:]
