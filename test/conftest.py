@@ -42,22 +42,39 @@ def ros_env_vars(ros_domain_id: int) -> dict[str, str]:
 def rclpy_context(ros_env_vars: dict[str, str], ros_domain_id: int) -> Iterator[object]:
     """A private rclpy Context (not the global one), shut down after the test.
 
-    Garbage the test left (a node or client in a reference cycle) is collected while the
-    context still runs: a fresh-clone run hung when the collector, later, in a test without
-    ROS, finalised an rclpy client of a context already shut down (``rcl_client_fini`` ->
-    Fast DDS ``ResourceEvent::unregister_timer``, waiting forever on a condition variable).
+    Whatever the test left on it is released first, while the context still runs: every
+    executor on it is shut down (one suspended in its wait loop keeps the handles of every
+    entity "in use", so their destruction waits) and every node not yet destroyed is
+    destroyed. A fresh-clone run hung when the garbage collector, later, in a test without
+    ROS, finalised a client of a context already shut down (``rcl_client_fini`` -> Fast DDS
+    ``ResourceEvent::unregister_timer``, waiting forever): test helpers that never destroy
+    their node (a listener, a status source) left exactly that.
     """
     import gc
 
     import rclpy
     from rclpy.context import Context
+    from rclpy.exceptions import InvalidHandle
+    from rclpy.executors import Executor
+    from rclpy.node import Node
 
     ctx = Context()
     rclpy.init(context=ctx, domain_id=ros_domain_id)
     try:
         yield ctx
     finally:
-        gc.collect()
+        gc.collect()  # unreachable helpers are finalised now, not after the shutdown
+        left = [o for o in gc.get_objects() if isinstance(o, (Executor, Node))
+                and o.context is ctx]
+        for executor in (o for o in left if isinstance(o, Executor)):
+            executor.shutdown()
+        for node in (o for o in left if isinstance(o, Node)):
+            try:
+                with node.handle:
+                    pass
+            except InvalidHandle:  # already destroyed by the test
+                continue
+            node.destroy_node()
         rclpy.try_shutdown(context=ctx)
 
 
