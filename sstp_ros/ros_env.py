@@ -72,8 +72,9 @@ def listen_over_udp(environ: dict[str, str] | None = None) -> str:
     writer: a frozen recorder stopped the NS's and the PS's loops (docs/reliability.md). Over
     UDP a frozen listener only falls behind. Under LOCALHOST discovery rmw_fastrtps always adds
     shared memory, so the listener emulates LOCALHOST in its own profile instead; elsewhere
-    Fast DDS's built-in transports are limited to UDPv4. A lab's own profile, or another
-    RMW, is left alone.
+    Fast DDS's built-in transports are limited to UDPv4. A lab's own profile, static peers
+    under LOCALHOST (which rmw_fastrtps adds, the listener's profile does not) or another
+    RMW are left alone.
     """
     env = os.environ if environ is None else environ
     if env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
@@ -82,8 +83,10 @@ def listen_over_udp(environ: dict[str, str] | None = None) -> str:
     if profile is not None and Path(profile).resolve() not in (FASTDDS_PROFILE,
                                                                LISTENER_PROFILE):
         return f"the Fast DDS profile {profile} is kept, with its transports"
-    if env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST" or profile is not None and (
-            Path(profile).resolve() == LISTENER_PROFILE):
+    localhost = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"
+    if localhost and env.get("ROS_STATIC_PEERS"):
+        return "shared memory kept: the listener's profile has no ROS_STATIC_PEERS"
+    if localhost or profile is not None and Path(profile).resolve() == LISTENER_PROFILE:
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(LISTENER_PROFILE)
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
         return f"UDP on localhost only, no shared memory ({LISTENER_PROFILE.name})"

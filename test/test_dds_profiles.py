@@ -55,13 +55,17 @@ def test_the_listener_profile_keeps_the_shared_settings():
      None),
     ({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"},
      None),
+    ({"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": "192.168.1.7"}, None),
 ])
 def test_a_listener_leaves_shared_memory_unless_the_lab_chose_otherwise(given, expected):
     env = dict(given)
     note = ros_env.listen_over_udp(env)
-    if expected is None:  # a lab's own profile or another RMW: untouched
+    if expected is None:  # a lab's own profile, static peers or another RMW: untouched
         assert env == given
-        assert ("lab.xml" in note) if "FASTRTPS_DEFAULT_PROFILES_FILE" in given else not note
+        if "RMW_IMPLEMENTATION" in given:
+            assert not note
+        else:
+            assert note.startswith(("the Fast DDS profile lab.xml", "shared memory kept")), note
     else:
         assert env == {**given, **expected}
         assert "no shared memory" in note
