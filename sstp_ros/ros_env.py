@@ -80,13 +80,13 @@ def listen_over_udp(environ: dict[str, str] | None = None) -> str:
     if env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
         return ""
     profile = env.get("FASTRTPS_DEFAULT_PROFILES_FILE")
-    if profile is not None and Path(profile).resolve() not in (FASTDDS_PROFILE,
-                                                               LISTENER_PROFILE):
+    chosen = Path(profile).resolve() if profile is not None else None
+    if chosen not in (None, FASTDDS_PROFILE, LISTENER_PROFILE):
         return f"the Fast DDS profile {profile} is kept, with its transports"
     localhost = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"
     if localhost and env.get("ROS_STATIC_PEERS"):
         return "shared memory kept: the listener's profile has no ROS_STATIC_PEERS"
-    if localhost or profile is not None and Path(profile).resolve() == LISTENER_PROFILE:
+    if localhost or chosen == LISTENER_PROFILE:
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(LISTENER_PROFILE)
         env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SYSTEM_DEFAULT"
         return f"UDP on localhost only, no shared memory ({LISTENER_PROFILE.name})"
