@@ -1,4 +1,6 @@
-"""A frozen recorder in a 1 kHz real-time ``sstp hs-test --record`` (docs/reliability.md).
+"""A frozen recorder in an ``sstp hs-test --record`` (1 kHz; real time or lock-step).
+
+See docs/reliability.md.
 
 Each run: the hs-test's recorder (``--victim launcher``: the hs-test process itself, as Ctrl-Z
 would) is SIGSTOPped ``--at`` s after the PID file names it, gets SIGCONT ``--freeze`` s later
@@ -13,7 +15,7 @@ old.xml``). Figures, never assertions.
 
     python bench/recorder_freeze.py [--runs 3] [--freeze 0.3] [--cycles 1] [--gap 0.05]
         [--kill-after 0.3] [--watchdog 0.1] [--victim recorder|launcher]
-        [--profile F]
+        [--time-scale 1] [--profile F]
 """
 
 from __future__ import annotations
@@ -53,9 +55,9 @@ def bag_measurements(path: Path) -> tuple[list[int], list[int]]:
 def run(args: argparse.Namespace, env: dict, tmp: Path, k: int) -> str:
     floor = udp_floor(1000.0, 2.0)["floor_rtt_p50_ms"]
     pid_file, bag_dir = tmp / f"run{k}.pids", tmp / f"run{k}.bag"
-    proc = sstp(env, "hs-test", "--json", "--vp", "0.44", "--tp", "2.2", "--time-scale", "1",
-                "--watchdog-timeout", repr(args.watchdog), "--pid-file", str(pid_file),
-                "--record", str(bag_dir))
+    proc = sstp(env, "hs-test", "--json", "--vp", "0.44", "--tp", "2.2",
+                "--time-scale", repr(args.time_scale), "--watchdog-timeout", repr(args.watchdog),
+                "--pid-file", str(pid_file), "--record", str(bag_dir))
     try:
         pids = wait_pids(pid_file, {"ns", "ps", "recorder"}, proc)
         time.sleep(args.at)
@@ -91,9 +93,12 @@ def run(args: argparse.Namespace, env: dict, tmp: Path, k: int) -> str:
         text += f" (freeze at step {frozen_at}, the bag's last {steps[-1] - frozen_at} after)"
     if r.get("latency_p50_ms"):
         text += (f", latency p50 {r['latency_p50_ms']:.3f} ms "
-                 f"({r['latency_p50_ms'] / floor:.1f} x bare RTT), jitter p99 "
-                 f"{r['jitter_p99_ms']:.3f} ms ({r['jitter_p99_ms'] / floor:.1f} x), "
-                 f"late {r['late_steps']}")
+                 f"({r['latency_p50_ms'] / floor:.1f} x bare RTT)")
+    if r.get("jitter_p99_ms") is not None:  # real time only
+        text += (f", jitter p99 {r['jitter_p99_ms']:.3f} ms "
+                 f"({r['jitter_p99_ms'] / floor:.1f} x), late {r['late_steps']}")
+    elif r.get("steps_per_s"):
+        text += f", {r['steps_per_s']:.0f} steps/s"
     return text + f"; bare RTT p50 {floor:.3f} ms, load {os.getloadavg()[0]:.2f}"
 
 
@@ -105,6 +110,7 @@ def main() -> int:
     p.add_argument("--victim", choices=("recorder", "launcher"), default="recorder",
                    help="the process frozen: the recorder, or hs-test itself (Ctrl-Z)")
     p.add_argument("--watchdog", type=float, default=0.1, help="the NS's watchdog, s")
+    p.add_argument("--time-scale", type=float, default=1.0, help="0: lock-step")
     p.add_argument("--cycles", type=int, default=1, help="freezes per run")
     p.add_argument("--gap", type=float, default=0.05, help="s between two freezes")
     p.add_argument("--kill-after", type=float, default=0.3,
@@ -117,7 +123,8 @@ def main() -> int:
     env["PYTHONPATH"] = str(ROOT)
     if args.profile is not None:
         env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(args.profile.resolve())
-    print(f"profile {env['FASTRTPS_DEFAULT_PROFILES_FILE']}; {args.victim} frozen "
+    print(f"profile {env['FASTRTPS_DEFAULT_PROFILES_FILE']}; time scale {args.time_scale}; "
+          f"{args.victim} frozen "
           f"{args.freeze} s x {args.cycles} ({args.gap} s apart) from {args.at} s, watchdog "
           f"{args.watchdog} s, PS kill {args.kill_after} s after", flush=True)
     with tempfile.TemporaryDirectory(prefix="sstp-freeze-") as tmp:

@@ -177,6 +177,12 @@ def _signal(victim: str, sig: int) -> Callable[[dict], None]:
     return lambda pids: os.kill(pids[victim], sig)
 
 
+def _on_shared_memory(pid: int) -> bool:
+    """Whether a node process runs Fast DDS's shared-memory transport (its ``dds.shm`` threads)."""
+    return any((t / "comm").read_text().startswith("dds.shm")
+               for t in Path(f"/proc/{pid}/task").iterdir())
+
+
 def _hs_test_with_fault(env: dict, tmp_path, obs: Observer, fault: Callable[[dict], None],
                         *args: str) -> tuple[int, dict, str]:
     """``sstp hs-test --json --record`` with ``fault(pids)`` past step 300."""
@@ -204,13 +210,21 @@ def test_frozen_ps_in_lock_step_ends_on_the_watchdog_with_its_state(ros_env_vars
     """SIGSTOP the PS mid-test (lock-step): the NS's watchdog ends the test naming the lost
     PS; the result keeps the PS's last own status, the bag closes with every closed step, and
     the stopped PS is still shut down by the launcher."""
+    shm: dict[str, bool] = {}
+
+    def freeze_ps(pids: dict) -> None:
+        shm.update({name: _on_shared_memory(pids[name]) for name in ("recorder", "ps")})
+        os.kill(pids["ps"], signal.SIGSTOP)
+
     obs = Observer(rclpy_context)
     try:
-        rc, result, err = _hs_test_with_fault(ros_env_vars, tmp_path, obs,
-                                              _signal("ps", signal.SIGSTOP),
+        rc, result, err = _hs_test_with_fault(ros_env_vars, tmp_path, obs, freeze_ps,
                                               "--watchdog-timeout", "1.0")
     finally:
         obs.close()
+    # in lock-step too the recorder is off shared memory: on it, 0.15 s freezes of the
+    # recorder ended 1 of 7 tests "PS lost" at a 0.1 s watchdog, over UDP 0 of 7 (docs/recording.md)
+    assert shm == {"recorder": False, "ps": True}
     assert rc == 1, err
     assert not result["ok"]
     assert result["reason"].startswith("PS lost: no measurement for step "), result["reason"]
@@ -257,12 +271,10 @@ def test_frozen_recorder_in_real_time_does_not_stop_the_test(ros_env_vars, tmp_p
     on shared memory, 0 of 9 over UDP (``bench/recorder_freeze.py``, docs/reliability.md)."""
     from sstp_ros.cli import EXIT_INCOMPLETE_BAG
 
-    threads: dict[str, set[str]] = {}
+    shm: dict[str, bool] = {}
 
     def freeze(pids: dict) -> None:
-        for name in ("recorder", "ps"):
-            tasks = Path(f"/proc/{pids[name]}/task")
-            threads[name] = {(t / "comm").read_text().strip() for t in tasks.iterdir()}
+        shm.update({name: _on_shared_memory(pids[name]) for name in ("recorder", "ps")})
         for _ in range(20):
             os.kill(pids["recorder"], signal.SIGSTOP)
             time.sleep(0.15)
@@ -277,7 +289,6 @@ def test_frozen_recorder_in_real_time_does_not_stop_the_test(ros_env_vars, tmp_p
             "--watchdog-timeout", "0.1")
     finally:
         obs.close()
-    assert not {t for t in threads["recorder"] if t.startswith("dds.shm")}, threads
-    assert {t for t in threads["ps"] if t.startswith("dds.shm")}, threads
+    assert shm == {"recorder": False, "ps": True}
     assert result["ok"] and result["step"] == result["steps"] == 10000, result["reason"]
     assert rc in (0, EXIT_INCOMPLETE_BAG) and result["bag_complete"] == (rc == 0), err[-2000:]
