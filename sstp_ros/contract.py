@@ -8,6 +8,7 @@ is carried in stamps, how JointState maps onto numpy arrays, and the diagnostics
 from __future__ import annotations
 
 import array
+import json
 import struct
 from collections.abc import Mapping, Sequence
 
@@ -365,3 +366,21 @@ READY_PREFIX = "SSTP-READY"
 def ready_line(node_name: str) -> str:
     """The line a node process prints (and flushes) on stdout once it is spinning."""
     return f"{READY_PREFIX} {node_name}"
+
+
+MATCHED_PREFIX = "SSTP-MATCHED"
+
+
+def matched_line(values: dict[str, int]) -> str:
+    """The line a listener (recorder, live view) prints when its readers' matched writers
+    change: ``{"matched T": n, ...}``, as on its /diagnostics status."""
+    return f"{MATCHED_PREFIX} {json.dumps(values, sort_keys=True)}"
+
+
+def last_matched(log: str) -> dict[str, int]:
+    """The newest complete ``matched_line`` in a node process's log ({} if none yet)."""
+    complete = log[:log.rfind("\n") + 1]  # not a line still being written
+    at = complete.rfind(MATCHED_PREFIX + " ")
+    if at < 0:
+        return {}
+    return json.loads(complete[at + len(MATCHED_PREFIX) + 1:].split("\n", 1)[0])

@@ -278,14 +278,16 @@ class LabClient:
             self.executor.spin_once(timeout_sec=0.02)
 
     def wait_recorded(self, topics: tuple[str, ...], timeout: float = 30.0,
-                      node: str | None = None) -> None:
+                      node: str | None = None, log: Callable[[], str] | None = None) -> None:
         """Block until the recorder (or ``node``, the live view's data node) subscribes to
         every topic and its readers have matched the writers (their publishers must exist).
 
         Matching follows discovery by a moment and must be done before a real-time test's
         SCHED_FIFO nodes take both cores (a recorder starved of them once recorded no command
-        at all): the node reports its matched writers on /diagnostics as they change
-        (``recorder.MatchedReaders``), and that report is what is waited for.
+        at all): the node reports its matched writers as they change
+        (``recorder.MatchedReaders``), on /diagnostics and on its stdout, and that report is
+        what is waited for; ``log`` (the node process's log, when this launcher started it)
+        gives the stdout report, which needs no DDS discovery of the node by this one.
         """
         from sstp_ros.nodes import live, recorder
 
@@ -294,12 +296,15 @@ class LabClient:
         deadline = time.monotonic() + timeout
 
         def matched(topic: str) -> bool:
-            return int(self.statuses.get(status, {}).get(f"matched {topic}", 0)) > 0
+            key = f"matched {topic}"
+            if log is not None and int(c.last_matched(log()).get(key, 0)) > 0:
+                return True
+            return (int(self.statuses.get(status, {}).get(key, 0)) > 0
+                    and any(i.node_name == name
+                            for i in self.node.get_subscriptions_info_by_topic(topic)))
 
         for topic in topics:
-            while not (any(i.node_name == name
-                           for i in self.node.get_subscriptions_info_by_topic(topic))
-                       and matched(topic)):
+            while not matched(topic):
                 if time.monotonic() > deadline:
                     raise HSTestError(f"{name} did not subscribe to {topic} (matched to its "
                                       f"publishers) in {timeout} s")
@@ -467,7 +472,7 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             try:
                 specimen = client.prepare_ps()
                 phases.mark("ps_lifecycle")
-                wait_lab_listeners(client, opts, phases.mark)
+                wait_lab_listeners(client, opts, procs, phases.mark)
                 since_ns = time.time_ns()
                 client.start_ns()
                 result = client.wait_result(result_file, procs, limit)
@@ -519,17 +524,20 @@ def lab_specs(experiment: Path, opts: HSTestOptions, env: dict[str, str]) -> lis
     return specs
 
 
-def wait_lab_listeners(client: LabClient, opts: HSTestOptions,
+def wait_lab_listeners(client: LabClient, opts: HSTestOptions, procs: dict[str, NodeProcess],
                        mark: Callable[[str], None] = lambda _phase: None) -> None:
-    """Before a test: the recorder and the live view subscribe to both HS streams (``mark``
-    names the end of each wait: start-up phases)."""
+    """Before a test: the recorder and the live view (node processes ``procs`` started by
+    this launcher) subscribe to both HS streams (``mark`` names the end of each wait:
+    start-up phases)."""
     from sstp_ros.nodes import live
 
     if opts.record:
-        client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC))
+        client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC),
+                             log=procs["recorder"].log)
         mark("recorder_match")
     if opts.live is not None:
-        client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC), node=live.DATA_NODE_NAME)
+        client.wait_recorded((c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC), node=live.DATA_NODE_NAME,
+                             log=procs["live"].log)
         mark("live_match")
 
 

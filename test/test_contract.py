@@ -84,3 +84,30 @@ def test_diagnostics_round_trip():
 
 def test_ready_line_names_the_node():
     assert c.ready_line("ps").startswith(c.READY_PREFIX) and c.ready_line("ps").endswith("ps")
+
+
+def test_the_newest_matched_line_of_a_log_is_read():
+    first = c.matched_line({"matched /hs/command": 0})
+    second = c.matched_line({"matched /hs/command": 1, "matched /hs/measurement": 1})
+    assert c.last_matched("SSTP-READY recorder\n") == {}
+    log = f"SSTP-READY recorder\n{first}\n[recorder]: recording /hs/command\n{second}\n"
+    assert c.last_matched(log) == {"matched /hs/command": 1, "matched /hs/measurement": 1}
+    assert c.last_matched(log + first[:20]) == c.last_matched(log)  # one still being written
+
+
+def test_a_launcher_takes_the_match_from_its_listeners_log_without_dds():
+    """The launcher's DDS discovery of a recorder it started took ~2 s in up to half the
+    start-ups; its own stdout report is enough (``LabClient.wait_recorded``)."""
+    from types import SimpleNamespace
+
+    from sstp_ros.hs_test import HSTestError, LabClient
+
+    no_dds = SimpleNamespace(statuses={},
+                             node=SimpleNamespace(get_subscriptions_info_by_topic=lambda t: []),
+                             executor=SimpleNamespace(spin_once=lambda timeout_sec: None))
+    topics = (c.COMMAND_TOPIC, c.MEASUREMENT_TOPIC)
+    both = c.matched_line({f"matched {t}": 1 for t in topics})
+    LabClient.wait_recorded(no_dds, topics, log=lambda: f"SSTP-READY recorder\n{both}\n")
+    one = c.matched_line({f"matched {c.COMMAND_TOPIC}": 1, f"matched {c.MEASUREMENT_TOPIC}": 0})
+    with pytest.raises(HSTestError, match=f"did not subscribe to {c.MEASUREMENT_TOPIC}"):
+        LabClient.wait_recorded(no_dds, topics, timeout=0.05, log=lambda: f"{one}\n")

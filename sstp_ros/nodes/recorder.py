@@ -271,7 +271,12 @@ class MatchedReaders:
     """How many writers each reader of a node has matched (``get_publisher_count``), as
     ``matched T`` status values. A launcher waits for these before a test starts (the
     recorder's and the live view's readers must be matched to the HS writers, or the first
-    steps go unrecorded): an event reported as it happens, not a fixed wait."""
+    steps go unrecorded): an event reported as it happens, not a fixed wait.
+
+    A change is also printed on stdout (``contract.matched_line``): the launcher that started
+    the node reads it from the log at once, while its own DDS discovery of the node's status
+    writer took ~2 s in 1 of 3 to 1 of 2 recorded start-ups here (Fast DDS repairs a missed
+    endpoint announcement on a fixed 1 s heartbeat; docs/performance.md)."""
 
     def __init__(self, subs: dict[str, object]) -> None:
         self._subs = subs
@@ -282,6 +287,7 @@ class MatchedReaders:
         if now == self._last:
             return False
         self._last = now
+        print(c.matched_line(self.values()), flush=True)
         return True
 
     def values(self) -> dict[str, int]:

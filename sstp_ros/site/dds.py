@@ -231,7 +231,7 @@ def run_site(cfg: ExperimentConfig, opts: SiteOptions) -> dict:
             try:
                 specimen = client.prepare_ps()
                 backend.wait_for_ps()
-                wait_lab_listeners(client, lab)
+                wait_lab_listeners(client, lab, procs)
                 log(f"serving genericClient on {where} ({dof_map.n_basic} basic DoFs -> "
                     f"{len(cfg.specimen)} actuators, ROS_DOMAIN_ID {env['ROS_DOMAIN_ID']})")
                 try:
