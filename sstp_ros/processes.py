@@ -121,12 +121,18 @@ def _signal_group(pid: int, sig: int) -> None:
         os.killpg(pid, sig)
 
 
+#: s a SIGKILLed node may take to die: a SCHED_FIFO node on a machine overloaded with other
+#: real-time work was once still alive after 5 s, when its launcher had already exited
+KILL_WAIT_S = 30.0
+
+
 def stop_node(proc: NodeProcess, *, grace: float = 5.0) -> int | None:
     """Stop a node: SIGINT (clean shutdown), then SIGTERM, then SIGKILL, each to its group
     (each followed by SIGCONT, so a node stopped by SIGSTOP shuts down cleanly too).
 
-    Each step waits up to ``grace`` seconds. Returns the exit code (None only if even SIGKILL
-    did not reap it, which would mean an uninterruptible process).
+    Each step waits up to ``grace`` seconds, SIGKILL up to ``KILL_WAIT_S`` at least. Returns
+    the exit code (None only if even SIGKILL did not reap it, which would mean an
+    uninterruptible process).
     """
     return stop_nodes([proc], grace=grace)[0]
 
@@ -142,7 +148,8 @@ def stop_nodes(procs: Sequence[NodeProcess], *, grace: float = 5.0) -> list[int 
         for proc in running:
             _signal_group(proc.pid, sig)
             _signal_group(proc.pid, signal.SIGCONT)
-        deadline = time.monotonic() + grace
+        deadline = time.monotonic() + (max(grace, KILL_WAIT_S) if sig == signal.SIGKILL
+                                       else grace)
         for proc in running:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 proc.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
