@@ -98,7 +98,8 @@ def run_dds_campaign(config: str | Path, out: Path, *, time_scale: float = 0.0,
     restart_request = out / "restart_ps"
     restart_request.unlink(missing_ok=True)
     phases.mark("launcher")
-    with running_nodes(specs, pid_file=out / "pids.json", log_dir=logs) as procs:
+    # forks, as in hs_test.run_hs_test; a restarted PS is a fresh interpreter
+    with running_nodes(specs, pid_file=out / "pids.json", log_dir=logs, fork=True) as procs:
         phases.mark("nodes")
         sup, seen, dead = procs["supervisor"], 0, set()
         say = progress or (lambda line: None)

@@ -86,12 +86,16 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+#: The module of each ``sstp node`` (what a forking launcher preloads for it).
+NODE_MODULES = {"ns": "sstp_ros.nodes.ns_node", "ps": "sstp_ros.nodes.ps_node",
+                "recorder": "sstp_ros.nodes.recorder", "supervisor": "sstp_ros.nodes.supervisor",
+                "live": "sstp_ros.nodes.live"}
+
+
 def cmd_node(args) -> int:
     import importlib
 
-    module = {"ns": "ns_node", "ps": "ps_node", "recorder": "recorder",
-              "supervisor": "supervisor", "live": "live"}[args.which]
-    return importlib.import_module(f"sstp_ros.nodes.{module}").main(args.ros_args)
+    return importlib.import_module(NODE_MODULES[args.which]).main(args.ros_args)
 
 
 def cmd_report(args) -> int:

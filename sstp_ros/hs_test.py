@@ -26,7 +26,7 @@ import yaml
 from sstp_ros import contract as c
 from sstp_ros import ros_env
 from sstp_ros.config import ExperimentConfig, uses_opensees
-from sstp_ros.processes import NodeProcess, NodeSpec, running_nodes
+from sstp_ros.processes import NodeProcess, NodeSpec, participant_started, running_nodes
 from sstp_ros.startup import StartupPhases
 
 CALL_TIMEOUT = 15.0  # s, any single service call (discovery on a loaded 2-core machine)
@@ -166,6 +166,7 @@ class LabClient:
         from sstp_ros import contract as c
 
         self.context = Context()
+        participant_started()
         rclpy.init(context=self.context, domain_id=int(os.environ["ROS_DOMAIN_ID"]))
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -464,8 +465,10 @@ def run_hs_test(cfg: ExperimentConfig, opts: HSTestOptions) -> dict:
             clients.append(LabClient())
             phases.mark("client")
 
+        # forks: docs/performance.md, section 8 (the two failures that once withdrew them
+        # were found in fresh interpreters too, and fixed)
         with running_nodes(specs, pid_file=opts.pid_file, log_dir=tmp,
-                           meanwhile=start_client) as procs:
+                           meanwhile=start_client, fork=True) as procs:
             phases.mark("nodes")
             client = clients[0]
             servo = PSServoFigures(client.node)
@@ -587,11 +590,21 @@ def time_base(cfg: ExperimentConfig, time_scale: float) -> str:
     return f"simulated: one NS step of {cfg.simulation.dt:g} s per command (lock-step)"
 
 
+#: What a forking launcher imports for a node before its module. The supervisor's engine
+#: imports scipy.stats (~1 s of CPU, what a campaign's first test waits for); its scipy.linalg
+#: part, which the NS needs as well, is then imported once, before the supervisor is forked
+#: (first), and both inherit it.
+NODE_PRELOAD = {"supervisor": ("scipy.linalg",)}
+
+
 def node_spec(which: str, args: list[str], env: dict[str, str], **kw) -> NodeSpec:
     """``sstp node WHICH ARGS`` as a node process of a launcher, named `which` unless
-    ``name`` is given."""
+    ``name`` is given, with its modules to preload when the launcher forks it."""
+    from sstp_ros.cli import NODE_MODULES
+
     return NodeSpec(kw.pop("name", which),
-                    [sys.executable, "-m", "sstp_ros.cli", "node", which, *args], env, **kw)
+                    [sys.executable, "-m", "sstp_ros.cli", "node", which, *args], env,
+                    preload=(*NODE_PRELOAD.get(which, ()), NODE_MODULES[which]), **kw)
 
 
 def live_spec(port: int, env: dict[str, str]) -> NodeSpec:

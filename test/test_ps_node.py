@@ -425,3 +425,49 @@ def test_start_failure_reports_log(tmp_path):
     spec = NodeSpec("dies", [sys.executable, "-c", "print('bad config'); raise SystemExit(3)"])
     with pytest.raises(NodeStartError, match="bad config"), running_nodes([spec]):
         pass
+
+
+#: A launcher (a fresh process: this one has had DDS participants) that forks a recorder, and
+#: one with an option it does not know, as ``sstp hs-test`` forks its nodes.
+FORKING_LAUNCHER = """
+import atexit, json, os, sys
+from sstp_ros.hs_test import node_env, node_spec
+from sstp_ros.processes import ForkedProcess, NodeStartError, running_nodes
+atexit.register(lambda: print("launcher exit handler ran in", os.getpid(), flush=True))
+with running_nodes([node_spec("recorder", ["--idle"], node_env())], fork=True,
+                   log_dir=sys.argv[1]) as procs:
+    rec = procs["recorder"]
+    out = {"forked": isinstance(rec.popen, ForkedProcess), "pid": rec.pid,
+           "own_session": os.getsid(rec.pid) == rec.pid,
+           "name": open(f"/proc/{rec.pid}/comm").read().strip()}
+out["exit"] = rec.popen.returncode
+try:
+    with running_nodes([node_spec("recorder", ["--no-such-option"], node_env(),
+                                  name="bad")], fork=True, log_dir=sys.argv[1]):
+        pass
+except NodeStartError as exc:
+    out["failed"] = str(exc)
+print(json.dumps(out), flush=True)
+"""
+
+
+def test_forked_nodes_are_their_own_processes_and_exit_with_their_status(ros_env_vars,
+                                                                          tmp_path):
+    """A node forked from its launcher (``running_nodes(fork=True)``) is what a fresh
+    interpreter would be: its own session and name, its output in its log, its exit status
+    (0 after SIGINT; a bad option's exit before ready, with the reason), none of the
+    launcher's exit handlers."""
+    import subprocess
+
+    proc = subprocess.run([sys.executable, "-c", FORKING_LAUNCHER, str(tmp_path)],
+                          env=ros_env_vars, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(next(line for line in proc.stdout.splitlines() if line.startswith("{")))
+    assert out["forked"] and out["own_session"] and out["exit"] == 0, out
+    assert out["name"] == "sstp-recorder"
+    assert not pid_alive(out["pid"])
+    assert c.ready_line("recorder") in (tmp_path / "recorder.log").read_text()
+    assert "--no-such-option" in out["failed"] and "exited with 2" in out["failed"], out
+    logs = [(tmp_path / f"{name}.log").read_text() for name in ("recorder", "bad")]
+    assert not [log for log in logs if "launcher exit handler" in log]
+    assert proc.stdout.count("launcher exit handler ran in") == 1
