@@ -2,7 +2,9 @@
 
 A lab running ten tests a day waits this every time, so launchers report it in parts, in
 the order they happen: ``launcher`` (interpreter, imports, validation: from the process's own
-start, read from /proc), ``nodes`` (the node processes up), ``client``, ``ps_lifecycle``,
+start, read from /proc), ``client`` (the nodes spawned, forks after the launcher imported
+their modules, then the launcher's rclpy node), ``nodes`` (the rest of their start),
+``ps_lifecycle``,
 ``recorder_match`` / ``live_match``, ``ns_match`` (start service -> the NS's first command,
 its wait for the PS's endpoints) and ``first_step`` (first command -> its measurement: the
 first round trip, in real time the servo's warm-up). A campaign's first test has
