@@ -60,14 +60,18 @@ class RawClient:
             msg[1 + 3 * self.n] = t
         self.sock.sendall(msg.tobytes())
 
-    def force(self) -> np.ndarray:
-        self.send(10)
+    def reply(self) -> np.ndarray:
+        """The site's answer to the last request (a force or a matrix), whole."""
         buf = b""
         while len(buf) < 8 * DATA_SIZE:
             chunk = self.sock.recv(8 * DATA_SIZE - len(buf))
             assert chunk, "the site closed the connection"
             buf += chunk
-        return np.frombuffer(buf, "<f8")[:self.n]
+        return np.frombuffer(buf, "<f8")
+
+    def force(self) -> np.ndarray:
+        self.send(10)
+        return self.reply()[:self.n]
 
     def steps(self, k0: int, k1: int, dt: float = 0.001) -> None:
         """Explicit steps as CentralDifference sends them: trial, commit, repeat, getForce."""

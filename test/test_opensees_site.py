@@ -173,6 +173,7 @@ def test_bad_clients_end_the_test_with_one_line_and_a_second_client_is_refused()
         assert second.recv(1) == b""  # closed by the site at once
     client.steps(5, 10)  # the first test is untouched
     client.send(int(Action.GET_INITIAL_STIFF))
+    client.reply()  # read: a socket closed with an unread answer resets the connection
     client.close()
     thread.join(30)
     r = results[0]
