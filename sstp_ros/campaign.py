@@ -65,7 +65,7 @@ class ProtocolConfig(StrictModel):
     robust_tol: Annotated[float, Field(gt=0)] | None = None  # robust rule: default 0.4 tol
     gap_tol: Annotated[float, Field(gt=0)] = 0.05  # evidence: regret gap / |mu*|
     kappa: Annotated[float, Field(gt=0)] = 2.0  # evidence: UCB/LCB = mu +- kappa sigma
-    loo_z: Annotated[float, Field(gt=0)] = 3.0  # evidence: bound on |LOO residual| / LOO std
+    loo_z: Annotated[float, Field(gt=0)] = 3.0  # evidence: bound on (y - LOO mean) / LOO std
     fill_tol: Annotated[float, Field(gt=0)] | None = None  # evidence: fill distance, unit box
     design: Literal["maximin", "minimax", "sobol"] | None = None  # evidence default: maximin
     boundary: bool | None = None  # corners and faces in the candidate set

@@ -29,6 +29,11 @@ def test_default_rule_stops_before_its_default_budget_on_a_smooth_function(d):
     assert res.stop_reason == "criterion", res.unmet()
     assert len(res.X) < 40 and res.unmet() == []
     assert abs(res.Y[:, 0].max() - 1.2) < 0.01 * 1.0  # and it found the top, within 1 %
+    # where only the floor of tests was missing, those tests explored (not EI, not polish);
+    # in 2-D the evidence holds before the floor of 25 tests, in 3-D (floor 30) it does not
+    floor = [h["step"] for h in res.history
+             if [u["condition"] for u in h["unmet"]] == ["min_tests"]]
+    assert set(floor) <= {"explore"} and (len(floor) > 0) == (d == 2), floor
 
 
 def test_budget_stop_names_every_condition_that_did_not_hold():
@@ -43,7 +48,7 @@ def test_budget_stop_names_every_condition_that_did_not_hold():
     assert names == {k for k, ok in last["evidence"].items() if not ok}
     by = {u["condition"]: u for u in unmet}
     assert by["min_tests"] == {"condition": "min_tests", "value": 12.0, "holds": ">=",
-                               "limit": 20.0}
+                               "limit": 25.0}
     if "fill" in by:
         assert by["fill"]["value"] == last["fill_distance"] > by["fill"]["limit"] == 0.3
 

@@ -6,7 +6,9 @@ import pytest
 
 from sstp_ros.protocol import SSTP, run_protocol
 from sstp_ros.protocol.design import nearest, nearest_tested
+from sstp_ros.protocol.kriging import Kriging
 from sstp_ros.protocol.refinement import data_local_maxima
+from sstp_ros.protocol.sstp import loo_z, worst_predicted_cell
 
 BOX = np.array([[0.0, 2.0], [10.0, 14.0]])
 
@@ -104,6 +106,33 @@ def test_data_local_maxima():
     U = np.array([[0.0], [0.2], [0.4], [0.6], [0.8], [1.0]])
     y = np.array([1.0, 2.0, 1.0, 0.5, 3.0, 2.5])
     assert data_local_maxima(U, y, k=2).tolist() == [1, 4]
+
+
+def test_loo_counts_only_a_test_the_model_under_predicts():
+    """A test above what the others predict (the shoulder of a narrow peak) is evidence
+    against the maximum; one below (a steep corner far under mu*) is not, nor a rise under
+    atol."""
+    X = np.linspace(0.0, 1.0, 9)[:, None]
+    smooth = np.sin(3 * X[:, 0])
+    box = np.array([[0.0, 1.0]])
+    for bump, expect in ((+1.0, True), (-1.0, False)):
+        y = smooth.copy()
+        y[4] += bump
+        z = loo_z(Kriging(bounds=box, random_state=0).fit(X, y), y)
+        if expect:
+            assert z[4] > 2 and z[4] == z.max(), z
+        else:
+            assert z[4] == 0.0, z
+    y = smooth.copy()
+    y[4] += 1.0
+    model = Kriging(bounds=box, random_state=0).fit(X, y)
+    assert loo_z(model, y, atol=10.0).max() == 0.0
+
+
+def test_the_loo_step_skips_a_test_that_owns_no_candidate():
+    z = np.array([0.5, 3.0, 1.0])
+    owner = np.array([0, 0, 2, 2, 0])  # test 1 (worst predicted) sits next to test 0
+    assert worst_predicted_cell(z, owner).tolist() == [2, 3]
 
 
 @pytest.mark.parametrize("d", [1, 2, 3, 4])

@@ -21,6 +21,21 @@ RULE_DEFAULTS = {
 }
 
 
+#: The evidence rule's floor of tests in any dimension (beside 10 d). The tests spent only to
+#: reach it explore: on the decoy family (docs/protocol.md) the five beyond 10 d in 2-D found
+#: peaks that had stayed 2-2.7 peak widths from every test; a smooth 2-D function still stops
+#: on the evidence at ~26, before the budget of 40.
+EVIDENCE_MIN_TESTS = 25
+
+
+def minimum_tests(stopping: str, min_tests: int | None, d: int) -> int:
+    """The floor of tests before a rule may stop: `min_tests` if given, else 10 d (evidence:
+    at least `EVIDENCE_MIN_TESTS`)."""
+    if min_tests is not None:
+        return int(min_tests)
+    return max(10 * d, EVIDENCE_MIN_TESTS) if stopping == "evidence" else 10 * d
+
+
 def initial_design_size(stopping: str, n_init: int | None, d: int) -> int:
     """The initial design of a rule: `n_init` if given, else the rule's own (paper and
     robust: 4, as published), else 4 d."""

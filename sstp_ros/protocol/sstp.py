@@ -24,7 +24,7 @@ from .design import (
     sample,
     sample_unit,
 )
-from .rules import DESIGNS, RULE_DEFAULTS, STOPPING_RULES, initial_design_size
+from .rules import DESIGNS, RULE_DEFAULTS, STOPPING_RULES, initial_design_size, minimum_tests
 
 if TYPE_CHECKING:  # the models load with their first fit (see `_surrogates`)
     from .kriging import Kriging
@@ -77,8 +77,8 @@ class SSTP:
         maximum of the data is climbed (local EI below its noise-aware threshold, see
         `resolution` and `climb_noise`), the confidence-bound regret gap (max UCB over S
         minus max LCB over the tested points, over |mu*|, Makarova et al. 2022) is below
-        `gap_tol`, every leave-one-out standardised
-        residual is within `loo_z` (Jones et al. 1998) and every candidate lies within
+        `gap_tol`, no test lies more than `loo_z` leave-one-out stds above its leave-one-out
+        prediction (Jones et al. 1998, one-sided) and every candidate lies within
         `fill_tol` of a test, on `patience` consecutive iterations after `min_tests` tests;
         once EI is spent it tests where that evidence is missing (climb first, then explore).
         "paper" stops the first time max_{j,x} EI_j/mu*_j < tol, exactly as published;
@@ -90,10 +90,13 @@ class SSTP:
     robust_tol : the EI/mu* threshold of the robust rule (default 0.4 tol).
     patience : consecutive iterations the rule must hold (robust: 4, evidence: 2).
     max_tests : hard budget of tests including the initial design (default 40, every rule).
-    min_tests : never stop before this many tests (default 10 d).
+    min_tests : never stop before this many tests (default 10 d; evidence: at least 25, the
+        tests beyond what the evidence asks for explore).
     gap_tol, kappa : regret-gap threshold (relative to |mu*|) and the confidence multiplier of
         UCB/LCB = mu +- kappa sigma.
-    loo_z : bound on |LOO residual| / LOO std at every tested point.
+    loo_z : bound on (y - LOO mean) / LOO std at every tested point, counted where the rise
+        exceeds tol |mu*| (`loo_z`; default 2: a test the smooth model under-predicts is often
+        the shoulder of a narrow peak; 3 let decoy campaigns that had seen the peak stop).
     fill_tol : bound on the fill distance (unit box) of the tests over S (default 0.15 d: 0.3
         for (Vp, Tp), 0.45 in 3-D, which a maximin design meets with 14 and 19 tests; the
         previous 0.1 sqrt(2 d) took ~49 tests in 2-D, more than the budget).
@@ -138,7 +141,7 @@ class SSTP:
         robust_tol: float | None = None,
         gap_tol: float = 0.05,
         kappa: float = 2.0,
-        loo_z: float = 3.0,
+        loo_z: float = 2.0,
         fill_tol: float | None = None,
         boundary: bool | None = None,
         explore_every: int | None = None,
@@ -166,7 +169,7 @@ class SSTP:
                              f", max_tests = {self.max_tests}")
         self.n_init, self.seed, self.stopping, self.tol = n_init, int(seed), stopping, tol
         self.objectives = None if objectives is None else [int(j) for j in objectives]
-        self.min_tests = 10 * d if min_tests is None else int(min_tests)
+        self.min_tests = minimum_tests(stopping, min_tests, d)
         self.patience = int(patience if patience is not None
                             else 2 if stopping == "evidence" else 4)
         self.robust_tol = 0.4 * tol if robust_tol is None else float(robust_tol)
@@ -318,7 +321,7 @@ class SSTP:
             ucb.append(mu + self.kappa * sd)
             gaps.append(regret_gap(model, np.vstack([candidates, a.x, a.x_star]), self.X,
                                    a.mu_star, self.kappa))
-            loo.append(loo_z(model, self.Y[:, j]))
+            loo.append(loo_z(model, self.Y[:, j], atol=self.tol * abs(a.mu_star)))
             if self.resolution:
                 steps, threshold = self._local_steps(j, n, model, a.mu_star)
                 local.append(steps)
@@ -358,6 +361,9 @@ class SSTP:
         step, i = "ei", int(np.argmax(fill))
         if self.explore_every and (n - self.n_init) % self.explore_every == self.explore_every - 1:
             step = "explore"
+        elif (self.stopping == "evidence" and met
+              and [c for c, ok in evidence.items() if not ok] == ["min_tests"]):
+            step = "explore"  # only the floor of tests is missing: it explores, not polishes
         elif (self.stopping == "evidence" and met and self.polish_every
               and (n - self.n_init) % self.polish_every == 0):
             step = "polish"  # EI's maximiser although EI is spent
@@ -370,8 +376,8 @@ class SSTP:
             elif not evidence["gap"]:
                 step, i = "ucb", int(np.argmax(ucb[jg]))
             elif not evidence["loo"]:
-                cell = owner == int(np.argmax(loo[jl]))
-                step, i = "loo", int(np.flatnonzero(cell)[np.argmax(ucb[jl][cell])])
+                cell = worst_predicted_cell(loo[jl], owner)
+                step, i = "loo", int(cell[np.argmax(ucb[jl][cell])])
         x = (None if self.stop_reason else acquisitions[k].x if step in ("ei", "polish")
              else climb.x if step == "climb" else candidates[i])
         self.history = [h for h in self.history if h["n_tests"] < n]
@@ -480,10 +486,22 @@ def regret_gap(model: Kriging, domain: np.ndarray, X: np.ndarray, mu_star: float
                  / max(abs(mu_star), scale_floor))
 
 
-def loo_z(model: Kriging, y: np.ndarray) -> np.ndarray:
-    """|standardised leave-one-out residual| at every test (Jones et al. 1998: trust within 3)."""
+def loo_z(model: Kriging, y: np.ndarray, atol: float = 0.0) -> np.ndarray:
+    """How far each test lies above its leave-one-out prediction, in LOO stds (Jones et al.
+    1998 check |z| within 3 both ways). For a maximum only a test the model under-predicts is
+    evidence against it (often the shoulder of a narrow peak); one it over-predicts (a steep
+    corner far below mu*) is not. A rise below `atol` (tol |mu*|) counts 0: two tests next to
+    each other at a maximum predict each other to a tiny LOO std."""
     mean, sd = model.loo_predictions()
-    return np.abs(y - mean) / np.maximum(sd, np.finfo(float).tiny)
+    rise = y - mean
+    return np.where(rise < atol, 0.0, rise / np.maximum(sd, np.finfo(float).tiny))
+
+
+def worst_predicted_cell(z: np.ndarray, owner: np.ndarray) -> np.ndarray:
+    """The candidates (indices) whose nearest test is the one of largest `z` that is nearest
+    to any candidate: a test right next to another (a polished maximum) may own none."""
+    return next(cell for t in np.argsort(-z, kind="stable")
+                if (cell := np.flatnonzero(owner == t)).size)
 
 
 def _hyperparameters(model: Kriging) -> dict:

@@ -50,7 +50,7 @@ def stopping_panels(history: list[dict], axes) -> None:
     panels = (("max_norm_ei", r"max$_j$ EI$_j/\mu^*_j$", "tol", True),
               ("regret_gap", r"max$_j$ (max UCB $-$ max LCB$_{tested}$)$/\mu^*_j$", "gap_tol",
                True),
-              ("loo_max_z", r"max$_j$ |LOO residual| / LOO std", "loo_z", False),
+              ("loo_max_z", r"max$_j$ (y $-$ LOO mean) / LOO std", "loo_z", False),
               ("fill_distance", "fill distance of the tests (unit box)", "fill_tol", False))
     for ax, (key, label, limit, log) in zip(axes, panels, strict=True):
         if key not in history[-1]:
