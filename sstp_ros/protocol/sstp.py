@@ -498,8 +498,8 @@ def loo_z(model: Kriging, y: np.ndarray, atol: float = 0.0) -> np.ndarray:
 
 
 def worst_predicted_cell(z: np.ndarray, owner: np.ndarray) -> np.ndarray:
-    """The candidates (indices) whose nearest test is the one of largest `z` that is nearest
-    to any candidate: a test right next to another (a polished maximum) may own none."""
+    """The candidates (indices) in the Voronoi cell of the test of largest `z` that has one:
+    a test right next to another (a polished maximum) may own no candidate."""
     return next(cell for t in np.argsort(-z, kind="stable")
                 if (cell := np.flatnonzero(owner == t)).size)
 
