@@ -22,6 +22,7 @@ import threading
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+from sstp_ros import processes
 from sstp_ros.errors import InputError
 
 _CLIENTS: dict[tuple, Any] = {}  # (workers, scheduler) -> a connected dask.distributed.Client
@@ -92,12 +93,12 @@ def client(workers: int, scheduler: str | None = None):
 
 
 def _fork_is_safe() -> bool:
-    """Whether a fork copies no lock that another thread may hold: only this Python thread,
-    and no DDS in the process. rclpy's DDS keeps native threads (Fast DDS's shared-memory
-    watchdog, its receive threads) after its last participant is gone, which
-    ``threading.active_count`` does not see. A worker forked from such a process (a pytest
-    run whose earlier tests had started nodes in-process) once hung on a futex."""
-    return threading.active_count() == 1 and "rclpy" not in sys.modules
+    """Whether Dask's workers may be forked: the node launchers' rule
+    (``processes.fork_is_safe``: one Python thread, no DDS thread), and stricter, rclpy never
+    imported. A worker forked from a process that had run DDS (a pytest run whose earlier
+    tests had started nodes in-process) once hung on a futex, before the DDS-thread check
+    existed; whether that check alone suffices for Dask's workers was not retested."""
+    return processes.fork_is_safe() and "rclpy" not in sys.modules
 
 
 def run_tasks(fn: Callable, tasks: Iterable[tuple], *, workers: int | None = None,

@@ -141,7 +141,7 @@ def spawn_node(spec: NodeSpec, log_dir: Path, *, fork: bool = False) -> NodeProc
     if fork and not _PARTICIPANT_STARTED and list(spec.argv[1:3]) == ["-m", "sstp_ros.cli"]:
         for module in (*spec.preload, "sstp_ros.cli"):
             importlib.import_module(module)
-        if _fork_is_safe():  # checked after the imports: one of them could start a thread
+        if fork_is_safe():  # checked after the imports: one of them could start a thread
             return NodeProcess(spec.name, _fork_node(spec, env, log_file), log_path, log_file)
     popen = subprocess.Popen(
         list(spec.argv),
@@ -154,7 +154,7 @@ def spawn_node(spec: NodeSpec, log_dir: Path, *, fork: bool = False) -> NodeProc
     return NodeProcess(spec.name, popen, log_path, log_file)
 
 
-def _fork_is_safe() -> bool:
+def fork_is_safe() -> bool:
     """Whether a fork copies no lock that another thread may hold: one Python thread and no
     DDS thread. DDS's native threads outlive the last participant (a Fast DDS ``dds.*``
     thread, seen in /proc, not by ``threading.active_count``); BLAS's idle worker threads,
