@@ -10,7 +10,7 @@ protocol:
   min_tests: 10                     # never stop before this many tests
   patience: 2                       # the evidence must hold on this many iterations
   gap_tol: 0.05                     # (max UCB - max LCB of the tests) / mu* below this
-  loo_z: 3.0                        # every |LOO residual| / LOO std below this
+  loo_z: 3.0                        # no test this many LOO stds above its LOO mean
   fill_tol: 0.3                     # every point of the box within this of a test (unit box)
   resolution: 0                     # no climb steps: lab noise makes them chase noise
                                     # (docs/protocol.md); the engine's default: 0.1
