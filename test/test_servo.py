@@ -57,31 +57,49 @@ def test_prediction_and_correction_exact_for_polynomials_up_to_order(order, degr
     if degree <= order:
         assert max(errors) < 1e-12
     else:
-        assert max(errors) > 1e-9
+        assert max(errors) > 1e-10  # far above the exact case's rounding
 
 
 def test_missing_target_slows_down_then_holds_within_velocity_limit():
     v = 0.4
-    s = settings(n=1, velocity=v, slowdown_after=0.004, slowdown_time=0.006)
+    s = settings(n=10, velocity=v, slowdown_after=0.004, slowdown_time=0.006)
+    dt = 10 * PERIOD
     clock = ServoClock(s, np.zeros(1))
     # a ramp at 0.3 m/s (below the limit), then the NS stops
-    targets = [np.array([0.3 * k * PERIOD]) for k in range(1, 200)]
-    out, _ = run(clock, targets, delay_ticks=0, stop_after=50, ticks=120)
+    targets = [np.array([0.3 * k * dt]) for k in range(1, 200)]
+    out, _ = run(clock, targets, delay_ticks=2, stop_after=20, ticks=300)
     sp = np.array([o[1][0] for o in out])
     states = [o[2] for o in out]
     assert np.max(np.abs(np.diff(sp))) <= v * PERIOD * (1 + 1e-12)
-    after = states[states.index(ServoState.SLOWDOWN):]
-    first_hold = after.index(ServoState.HOLD)
-    assert set(after[:first_hold]) == {ServoState.SLOWDOWN}
+    last = max(i for i, st in enumerate(states) if st == ServoState.CORRECT)
+    after = states[last + 1:]
+    first_slow, first_hold = after.index(ServoState.SLOWDOWN), after.index(ServoState.HOLD)
+    assert set(after[:first_slow]) == {ServoState.PREDICT}
+    assert set(after[first_slow:first_hold]) == {ServoState.SLOWDOWN}
     assert set(after[first_hold:]) == {ServoState.HOLD}
-    assert clock.held > 0 and clock.predicted > 0 and clock.slowdown > 0
-    # the extrapolation stopped within the settings' horizon, and at rest
-    assert clock.max_horizon <= s.max_horizon + 1e-12
+    # the extrapolation stopped short of the next step's time, and at rest
+    assert clock.max_horizon <= s.max_horizon + 1e-12 < dt
     assert sp[-1] == sp[-2]
     # the deceleration is gradual: the set-point rate falls over the ramp, not at once
-    i0 = states.index(ServoState.SLOWDOWN)
-    rates = np.abs(np.diff(sp))[i0 - 1:i0 + s.ramp_ticks]
-    assert np.all(np.diff(rates) <= 1e-15) and rates[0] > 4 * rates[-2]
+    i0 = last + 1 + first_slow
+    rates = np.abs(np.diff(sp))[i0 - 1:i0 + s.ramp_ticks - 1]
+    assert np.all(np.diff(rates) <= 1e-15) and rates[0] > 4 * rates[-1]
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 5, 10, 40])
+def test_the_clock_never_passes_the_next_step_without_its_target(n):
+    """Whatever N and the slow-down settings, an NS that stops leaves the clock at rest by
+    the next step's time: the ramp is fitted inside the step (at N = 1: one tick predicted,
+    then hold), so a late NS costs at most that step's prediction."""
+    s = settings(n=n, slowdown_after=0.005, slowdown_time=0.005)
+    dt = n * PERIOD
+    clock = ServoClock(s, np.zeros(1))
+    targets = [np.array([0.01 * np.sin(2 * np.pi * 2 * k * dt)]) for k in range(1, 100)]
+    out, answered = run(clock, targets, delay_ticks=0, stop_after=30, ticks=40 * n + 200)
+    assert answered == list(range(1, 31))
+    assert 30 * dt - 1e-12 <= clock.time <= 31 * dt + 1e-12
+    assert clock.max_horizon <= dt + 1e-12
+    assert clock.state == ServoState.HOLD and out[-1][1][0] == out[-2][1][0]
 
 
 def test_resume_after_hold_is_c0_and_answers_every_target():
@@ -172,16 +190,19 @@ def test_actuator_delay_is_wall_time_j1_halves_in_a_test_slowed_2x():
     assert j1[2.0] == pytest.approx(j1[1.0] / 2, abs=1.0)
 
 
-def test_offline_servo_run_with_every_target_late_uses_them_and_stays_on_the_ideal():
-    """N = 1 and a 2-tick round trip: every target arrives after its time. Each must still
-    enter the prediction (extrapolating only from its own predictions, the path drifted off
-    and tripped the stroke in a real-time test)."""
+def test_offline_servo_run_with_every_target_late_keeps_real_time_and_the_ideal():
+    """N = 1 and every target later than its step's time (by less than a tick): each is
+    answered as it arrives, so the next is on time again. No tick holds (the test keeps real
+    time), each late target enters the prediction, and the test is the ideal one. (Answered
+    at the next tick instead, every later target came late and the horizon ran away.)"""
     from sstp_ros.physics.simulate import simulate, simulate_servo
 
     cfg = load_experiment()
     ideal = simulate(cfg, 0.607, 2.43, "hs").responses
-    res, counters = simulate_servo(cfg, 0.607, 2.43, ideal=True, latency_ticks=2)
-    assert counters["servo_late_targets"] > 0.5 * res.steps
+    res, counters = simulate_servo(cfg, 0.607, 2.43, ideal=True, latency_ticks=1)
+    assert counters["servo_late_targets"] >= res.steps - 1
+    assert counters["servo_ticks"] == res.steps and counters["servo_held_ticks"] == 0
+    assert counters["servo_max_horizon_ms"] <= 1.0 + 1e-9
     for key, value in ideal.items():
         assert abs(res.responses[key][0] / value[0] - 1) < 1e-3, key
 

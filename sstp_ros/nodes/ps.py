@@ -293,9 +293,12 @@ class PSNode(LifecycleNode):
         while self._loop is loop:
             next_ns += period_ns
             now = time.monotonic_ns()
-            if now < next_ns:
-                time.sleep((next_ns - now) * 1e-9)
-            elif now > next_ns + period_ns:
+            while now < next_ns:  # until the tick: a late target is answered as it arrives
+                if (clock.wait_for_target((next_ns - now) * 1e-9)
+                        and not self._answer_late(loop)):
+                    return
+                now = time.monotonic_ns()
+            if now > next_ns + period_ns:
                 overruns += 1
                 next_ns = now
             with self._hw_lock:
@@ -324,6 +327,17 @@ class PSNode(LifecycleNode):
             if now_event != event:
                 event = now_event
                 self._servo_event(event, clock)
+
+    def _answer_late(self, loop: ServoLoop) -> bool:
+        """Between ticks: answer the targets that came after their step's time was reached
+        (False: the test is no longer this loop's)."""
+        with self._hw_lock:
+            if self._loop is not loop:
+                return False
+            answers = loop.take()
+        for stamp, disp, force in answers:
+            self._answer(stamp, disp, force)
+        return True
 
     def _servo_event(self, event: str, clock: ServoClock) -> None:
         values = {"event": event, "servo_time_s": clock.time, **clock.counters()}

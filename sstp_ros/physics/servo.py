@@ -17,12 +17,17 @@ event-driven predictor-corrector of the real-time hybrid-simulation literature:
   Stojadinovic & Mahin's event-driven controller), so the actuator comes to rest before
   the extrapolation goes far; then **hold**. When targets come again the rate ramps back up
   over the same time (smooth resume).
-- a target that arrives after the servo clock has reached its time (the NS was late) is
-  answered at once with the transducer reading taken at that time (the actuator was there,
-  on the predicted path); the prediction then includes it, plus the offset to where the
-  actuator is, ramped out over one NS step (C0; Schellenberg's linear ramp). A stall
-  longer than the slow-down horizon stops the clock: the test then runs behind the wall
-  clock (event-driven), and the actuator never jumps or reverses.
+- **never past the next step**: without the next step's target the clock may reach that
+  step's time by prediction, never pass it; there it holds. A target that comes after its
+  time was reached (the NS was late) is answered as soon as it arrives, between ticks, with
+  the transducers read at its time (the actuator was there, on the predicted path); the
+  prediction then includes it, plus the offset to where the actuator is, ramped out over one
+  NS step (C0; Schellenberg's linear ramp). So a late NS costs one step of prediction, and
+  the next target has the rest of its period again. (Answered at the next tick instead, at
+  one tick per NS step every target after the first late one comes late, the extrapolation
+  reaches the 5 ms slow-down horizon, and a cubic over 5 ms drives the RTHS benchmark's
+  AMB-compensated test unstable: docs/rths.md.) A longer stall holds the actuator and runs
+  the test behind the wall clock (event-driven); the actuator never jumps or reverses.
 - a **hard timeout** (no target for ``timeout`` of wall time, the NS-lost rule): decelerate
   (the same ramp), hold, refuse further targets and report it (:attr:`timed_out`).
 
@@ -31,18 +36,18 @@ wall time, what the actuator really does). Servo time is simulated time: a tick 
 by ``period`` (= dt / N) at full rate; the wall period of a tick is ``period * time_scale``.
 
 The measurement rule: the measurement of step k is what the transducers read when the servo
-clock is at the step's time ``k * dt``. With target k known, the clock is never stepped over
-that time (the tick that would pass it ends on it), so the correction ends exactly on the
-target and the reading is that tick's. If the target came late, the clock passed that time
-by prediction between two ticks; the answer, sent when the target arrives, carries the two
-ticks' readings interpolated linearly to the step's time (:class:`ServoLoop`).
+clock is at the step's time ``k * dt``. The clock never steps over a step's time: the tick
+that would pass it ends on it (by correction when target k is known, else by prediction), and
+that tick's reading is the step's (:class:`ServoLoop`).
 """
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from dataclasses import dataclass
 from enum import IntEnum
+from threading import Event
 
 import numpy as np
 
@@ -75,12 +80,24 @@ class ServoSettings:
 
     @property
     def ramp_ticks(self) -> int:
-        return max(1, round(self.slowdown_time / self.period))
+        """Ticks of the rate ramp: ``slowdown_time``, shortened until its advance ((R - 1) / 2
+        ticks at full rate) leaves the clock at rest by the next step's time."""
+        ramp = max(1, round(self.slowdown_time / self.period))
+        return min(ramp, 2 * self.ticks_per_step - 1)
+
+    @property
+    def slowdown_start(self) -> float:
+        """Extrapolation at full rate before the ramp: ``slowdown_after``, earlier when the
+        ramp would not end by the next step's time [s]. At one tick per step: one tick."""
+        ramp_advance = (self.ramp_ticks - 1) / 2 * self.period
+        return min(self.slowdown_after, self.ticks_per_step * self.period - ramp_advance)
 
     @property
     def max_horizon(self) -> float:
-        """Farthest the extrapolation can reach: full rate, then the ramp to rest [s]."""
-        return self.slowdown_after + (self.ramp_ticks + 1) * self.period / 2 + self.period
+        """Farthest the extrapolation can reach: full rate, then the ramp to rest, and never
+        past the next step's time [s]."""
+        ramp = self.slowdown_start + (self.ramp_ticks + 1) * self.period / 2 + self.period
+        return min(ramp, self.period * self.ticks_per_step)
 
 
 def servo_settings(cfg: ExperimentConfig, time_scale: float, timeout: float = 2.0,
@@ -132,6 +149,7 @@ class ServoClock:
                                if settings.timeout > 0 else 0)
         self._vstep = settings.velocity * settings.wall_period
         self._pending: deque[tuple[np.ndarray, object]] = deque()
+        self._arrived = Event()  # set by push: wakes a servo thread waiting between ticks
         p0 = np.array(position, dtype=float)
         self.setpoint = p0.copy()
         self.time = 0.0  # servo time [s]
@@ -155,7 +173,25 @@ class ServoClock:
         if self.timed_out:
             return False
         self._pending.append((np.array(target, dtype=float), tag))
+        self._arrived.set()
         return True
+
+    def wait_for_target(self, timeout: float) -> bool:
+        """Block the servo thread up to ``timeout`` [s] until a target it would take now has
+        arrived (True), so a late one is answered at once rather than at the next tick."""
+        if self._ahead is not None or self.timed_out:
+            time.sleep(timeout)
+            return False
+        self._arrived.clear()
+        return bool(self._pending) or self._arrived.wait(timeout)
+
+    def take(self) -> list[tuple[object, int]]:
+        """Between ticks: take in arrived targets; the (tag, step) pairs to answer now (the
+        late ones, whose step time the clock has reached)."""
+        answers: list[tuple[object, int]] = []
+        if not self.timed_out:
+            self._take_pending(answers)
+        return answers
 
     def _rebuild(self, ahead: bool) -> None:
         """The path from now: Lagrange through the set-point now (C0) and the targets behind
@@ -212,9 +248,7 @@ class ServoClock:
         reading taken when its step was reached.
         """
         s = self.s
-        answers: list[tuple[object, int]] = []
-        if not self.timed_out:
-            self._take_pending(answers)
+        answers = self.take()
         t_last = self._targets[-1][0]
         ahead = self._ahead is not None
         rate0 = self._rate
@@ -224,20 +258,19 @@ class ServoClock:
                 self.timed_out = True
         if ahead and not self.timed_out:
             self._rate = min(1.0, self._rate + self._dr)
-        elif self.timed_out or self.time - t_last >= s.slowdown_after - EPS:
+        elif self.timed_out or self.time - t_last >= s.slowdown_start - EPS:
             self._rate = max(0.0, self._rate - self._dr)
         x = min(self.time + self._rate * s.period, t_last + s.max_horizon)
         grid = (self._reached + 1) * self.dt
         reached = None
-        if x >= grid - EPS:
-            if ahead:  # land on a known target's time: the correction ends on the target
-                x = grid
+        if x >= grid - EPS:  # land on the step's time: the correction ends on the target
+            x = grid
             self._reached = reached = self._reached + 1
         new = self._path_at(x)
         limited = np.clip(np.clip(new, -s.stroke, s.stroke),
                           self.setpoint - self._vstep, self.setpoint + self._vstep)
         if self._n:
-            self._count(x - t_last, rate0, bool(np.any(limited != new)))
+            self._count(x - t_last, rate0, x == self.time, bool(np.any(limited != new)))
         self.time, self.setpoint = x, limited
         if ahead and reached == self._n:  # the target ahead is reached: measure, predict on
             answers.append((self._ahead, reached))
@@ -245,10 +278,10 @@ class ServoClock:
             self._rebuild(ahead=False)
         return reached, answers
 
-    def _count(self, horizon: float, rate0: float, clamped: bool) -> None:
+    def _count(self, horizon: float, rate0: float, still: bool, clamped: bool) -> None:
         self.ticks += 1
         self.clamped += clamped
-        if self._rate == 0.0 and rate0 == 0.0:
+        if (self._rate == 0.0 and rate0 == 0.0) or (still and self._rate == rate0):
             self.state = ServoState.HOLD
             self.held += 1
         elif self._rate < rate0:
@@ -286,16 +319,14 @@ class ServoLoop:
 
     def __init__(self, clock: ServoClock, device, limits: ActuatorLimits) -> None:
         self.clock, self.device, self.limits = clock, device, limits
-        self._readings: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None  # last tick's reading
+        self._readings: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # reached, unanswered
 
     def tick(self) -> list[tuple[object, np.ndarray, np.ndarray]]:
         """Run one tick; returns the (tag, displacement, force) answers due now. Raises
         ActuatorFault when the load cell reads over the force limit (the caller holds).
 
-        A step's reading is the transducers at its time: at this tick when the clock landed
-        on it (a known target), else interpolated linearly between the two ticks around it
-        (the clock passed it while predicting, within one tick)."""
+        A step's reading is the transducers at the tick that landed on its time; a step
+        reached by prediction keeps it until its (late) target comes."""
         clock = self.clock
         reached, answers = clock.tick()
         self.device.apply(clock.setpoint)
@@ -303,14 +334,15 @@ class ServoLoop:
         reason = self.limits.check_force(force)
         if reason:
             raise ActuatorFault(reason)
-        disp, force = np.array(disp, dtype=float), np.array(force, dtype=float)
         if reached is not None:
-            t_step, prev = reached * clock.dt, self._prev
-            if prev is None or clock.time <= t_step + EPS or prev[0] >= clock.time:
-                self._readings[reached] = (disp, force)
-            else:
-                w = (t_step - prev[0]) / (clock.time - prev[0])
-                self._readings[reached] = (prev[1] + w * (disp - prev[1]),
-                                           prev[2] + w * (force - prev[2]))
-        self._prev = (clock.time, disp, force)
+            self._readings[reached] = (np.array(disp, dtype=float),
+                                       np.array(force, dtype=float))
+        return self._answers(answers)
+
+    def take(self) -> list[tuple[object, np.ndarray, np.ndarray]]:
+        """Between ticks: the answers of late targets that have arrived (ServoClock.take)."""
+        return self._answers(self.clock.take())
+
+    def _answers(self, answers: list[tuple[object, int]],
+                 ) -> list[tuple[object, np.ndarray, np.ndarray]]:
         return [(tag, *self._readings.pop(step)) for tag, step in answers]

@@ -7,6 +7,7 @@ campaign also varies the pulse's gamma_p per test (default: the config's).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -181,7 +182,7 @@ def simulate_servo(
     ideal: bool = False,
     seed: int | None = 0,
     compensation: bool = True,
-    latency_ticks: int = 0,
+    latency_ticks: int | Sequence[int] = 0,
     stalls: tuple[tuple[int, int], ...] = (),
     timeout: float = 2.0,
 ) -> tuple[SimulationResult, dict[str, float]]:
@@ -190,7 +191,8 @@ def simulate_servo(
     The same models as a real-time test over DDS (``servo.ServoLoop`` on the PS's servo
     thread), with the transport replaced by a rule: the NS's next target reaches the PS
     ``latency_ticks`` servo ticks after the measurement that triggered it (0: before the next
-    tick), and nothing arrives during a stall ``(first tick, ticks)``. Returns the result (as
+    tick; a sequence: step k's is ``latency_ticks[k % len]``, the jitter of a real loop), and
+    nothing arrives during a stall ``(first tick, ticks)``. Returns the result (as
     :func:`simulate`, with tracking) and the servo counters.
     """
     from sstp_ros.physics.servo import ServoClock, ServoLoop, servo_settings
@@ -210,24 +212,39 @@ def simulate_servo(
     stalled = set()
     for first, length in stalls:
         stalled.update(range(first, first + length))
+    latencies = np.atleast_1d(np.asarray(latency_ticks, dtype=int))
     tick, send_at, cmd = 0, 0, None
     counters: dict[str, float] = {}
-    while not ns.done:
-        if cmd is None:
-            target = ns.next_command()
-            cmd = comp.command(target)
-            targets.append(target[0])
-        if tick >= send_at and tick not in stalled and cmd is not None and send_at >= 0:
-            loop.clock.push(cmd[0], ns.k + 1)
-            send_at = -1  # sent; the next one waits for this step's answer
-        for _tag, du, r in loop.tick():
+
+    def close(answers: list, first_tick: int) -> bool:
+        """Close the answered step; the NS's next target is due ``latency`` after first_tick."""
+        nonlocal cmd, send_at, counters
+        for _tag, du, r in answers:
             du, r = du.reshape(1, m), r.reshape(1, m)
             comp.observe(cmd, du)
             tracker.update(du, r)
             ns.close_step(r)
             measured.append(du[0])
             counters = loop.clock.counters()  # up to the last answer, not the idle tail
-            cmd, send_at = None, tick + 1 + latency_ticks
+            cmd, send_at = None, first_tick + latencies[ns.k % len(latencies)]
+        return bool(answers)
+
+    while not ns.done:
+        # between ticks: the target due arrives; a late one is answered at once
+        while not ns.done:
+            if cmd is None:
+                target = ns.next_command()
+                cmd = comp.command(target)
+                targets.append(target[0])
+            if send_at < 0 or tick < send_at or tick in stalled:
+                break
+            loop.clock.push(cmd[0], ns.k + 1)
+            send_at = -1  # sent; the next one waits for this step's answer
+            if not close(loop.take(), tick):
+                break
+        if ns.done:
+            break
+        close(loop.tick(), tick + 1)
         tick += 1
         if loop.clock.timed_out:
             raise ActuatorFault(f"step {ns.k + 1}: servo timed out (no target)")
