@@ -70,6 +70,8 @@ RECORDS = {
 #: the real-time loop's figures compared with the floor (``udp_floor.measure``'s keys)
 LOOP = (("late_fraction", "floor_late_fraction"), ("latency_p50_ms", "floor_rtt_p50_ms"),
         ("latency_p99_ms", "floor_rtt_p99_ms"))
+# what else a real-time run says of itself: the guard's peak, the servo's late and held
+SERVO = ("stability_max", "servo_late_targets", "servo_held_ticks", "servo_overruns")
 
 
 def compensation(name: str, args: argparse.Namespace, cfg: ExperimentConfig,
@@ -133,7 +135,7 @@ def over_dds(cfg: ExperimentConfig, record: str, comp: str, plants: int, seed: i
     from sstp_ros.launch.hs import run_hs_test
     from sstp_ros.launch.options import HSTestOptions
 
-    runs, failed, t0 = [], [], time.perf_counter()
+    runs, failed, servo_runs, incomplete, t0 = [], [], [], [], time.perf_counter()
     for s in range(seed, seed + plants):
         plant = cfg.actuator.servo_hydraulic.model_copy(update={"seed": s})
         one = cfg.model_copy(update={"actuator": cfg.actuator.model_copy(
@@ -148,10 +150,21 @@ def over_dds(cfg: ExperimentConfig, record: str, comp: str, plants: int, seed: i
             continue
         run = {"plant": s, **{k: float(result[k]) for k in (*CRITERIA, *(a for a, _ in LOOP))}}
         runs.append(run)
+        servo = {k: result.get(k) for k in SERVO}
+        if bags is not None:
+            servo["bag_complete"] = result.get("bag_complete")
+            if not result.get("bag_complete"):
+                incomplete.append(f"plant {s}: {result.get('bag_note')}")
+        servo_runs.append({"plant": s, **servo})
         print(f"#   plant {s}: J2 {run['J2_rms_pct']:.3f} J4 {run['J4_pct']:.3f} delay "
               f"{run['FEI_delay_ms']:.3f} ms late {run['late_fraction']:.2e} p99 "
-              f"{run['latency_p99_ms']:.3f} ms", flush=True)
-    out = {"failed": failed, "runs": runs, "wall_s": time.perf_counter() - t0}
+              f"{run['latency_p99_ms']:.3f} ms; "
+              + " ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}"
+                         for k, v in servo.items()), flush=True)
+    out = {"failed": failed, "runs": runs, "servo": servo_runs, "bags_incomplete": incomplete,
+           "wall_s": time.perf_counter() - t0}
+    for note in incomplete:
+        print(f"#   bag incomplete, {note}", flush=True)
     if runs:
         out["scorecard"] = card(runs)
     return out

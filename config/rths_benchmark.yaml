@@ -3,8 +3,8 @@
 # reference structure whose first storey's spring is a specimen under a servo-hydraulic
 # actuator. One test: El Centro at 50 % through uncertain plant 0, AMB-compensated.
 #   sstp simulate --config config/rths_benchmark.yaml            # offline
-#   sstp hs-test  --config config/rths_benchmark.yaml --time-scale 1   # over DDS, real time (AMB
-#                 self-excites there yet and the guard ends it: docs/rths.md, "Real time")
+#   sstp hs-test  --config config/rths_benchmark.yaml --time-scale 1   # over DDS, real time
+#                 (docs/rths.md, "Real time over DDS")
 #   python bench/rths.py                                         # the scorecard
 
 structure:

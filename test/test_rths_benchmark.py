@@ -23,6 +23,7 @@ from sstp_ros.physics.specimens.builtin import LinearElastic
 from sstp_ros.physics.structure import Structure
 from sstp_ros.physics.substructure import NumericalSubstructure
 from sstp_ros.records import bag
+from sstp_ros.report.bag_report import report
 from support.rths import BENCHMARK, benchmark_data, write_config
 
 K_REF = 1e7 * np.array([[2.6055, -2.3134, 0.5937], [-2.3134, 3.2561, -1.4420],
@@ -161,16 +162,32 @@ def test_records_are_read_by_name_and_sha256(tmp_path, monkeypatch, capsys):
     assert "PROVENANCE.md" in err
 
 
+def test_late_targets_leave_the_amb_benchmark_as_in_lock_step(tmp_path):
+    """The real-time path offline (``simulate_servo``) with 30 % of the NS's targets later than
+    their step's time, by under a tick: each is answered as it arrives and the next is on
+    time, so the AMB-compensated benchmark stays the lock-step test (J4 within 0.3 point) and
+    keeps real time (no held tick). Answered at the next tick, every later target came late,
+    the servo extrapolated 5 ms ahead, and J4 went to 27 % with 20 % late."""
+    from sstp_ros.physics.simulate import simulate_servo
+
+    cfg, _ = write_config(tmp_path, benchmark_data(3.0))
+    lock_step = simulate(cfg, 0.3, 1.0, ideal=False, tracking=True).tracking["J4_pct"][0]
+    late = (np.random.default_rng(1).random(3000) < 0.3).astype(int)
+    res, counters = simulate_servo(cfg, 0.3, 1.0, latency_ticks=late)
+    assert counters["servo_late_targets"] > 0.2 * res.steps
+    assert counters["servo_held_ticks"] == 0 and counters["servo_ticks"] == res.steps
+    assert abs(res.tracking["J4_pct"][0] - lock_step) < 0.3
+
+
 @pytest.mark.ros
 def test_a_benchmark_test_over_dds_in_real_time_records_its_plant(ros_env_vars, tmp_path):
-    """``sstp hs-test --time-scale 1`` of the benchmark (a 3 s pulse, uncertain plant 7,
-    uncompensated and only watched: it would diverge within seconds, docs/rths.md): it
-    completes with J2, J4 and the plant's own lag as the FEI delay in its result (15-35 ms, as
-    offline), and its bag says which plant it ran through: the PS's status carries the plant's
-    seed and draw, the recorded experiment the seed it came from. (AMB over DDS is measured by
-    bench/rths.py --dds, not asserted: its real-time loop depends on the phase of the NS's
-    steps against the servo's ticks, docs/rths.md.)"""
-    data = benchmark_data(3.0, compensation={"method": "none"}, stability={"guard": "off"})
+    """``sstp hs-test --time-scale 1`` of the AMB-compensated benchmark (a 3 s pulse,
+    uncertain plant 7, the stability guard on as in every real-time test): it completes
+    with J2, J4 and the FEI delay in its result, tracking as offline (J2 under 5 %, |delay|
+    under 1 ms), and its bag says which plant it ran through: the PS's status carries the
+    plant's seed and draw, the recorded experiment the seed it came from, and its report
+    the NS's tracking."""
+    data = benchmark_data(3.0)
     data["actuator"]["servo_hydraulic"]["seed"] = 7
     cfg, path = write_config(tmp_path, data)
     drawn = plant_parameters(cfg.actuator.servo_hydraulic)[0]
@@ -179,10 +196,10 @@ def test_a_benchmark_test_over_dds_in_real_time_records_its_plant(ros_env_vars, 
                            "--tp", "1.0", "--time-scale", "1", "--record", str(bag_dir),
                            *RELAXED, nodes=frozenset({"ns", "ps", "recorder"}))
     assert rc == 0 and out["ok"], (out, err)
-    assert out["steps"] == 3000 and out["compensation"] == "none"
-    assert out["J2_rms_pct"] > 5 and out["J4_pct"] > 0
-    assert 15 < out["FEI_delay_ms"] < 35
-    assert out["stability_guard"] == "off" and out["stability_max"] > 0
+    assert out["steps"] == 3000 and out["compensation"] == "amb"
+    assert 0 < out["J2_rms_pct"] < 5 and 0 < out["J4_pct"] < 5
+    assert abs(out["FEI_delay_ms"]) < 1.0
+    assert out["stability_guard"] == "on" and 0 < out["stability_max"] < 0.8
     assert out["ps_status"]["plant"] == "servo_hydraulic"
     assert out["ps_status"]["plant_seed"] == "7"
     assert float(out["ps_status"]["plant_dk"]) == pytest.approx(drawn.dk, rel=1e-12)
@@ -196,3 +213,9 @@ def test_a_benchmark_test_over_dds_in_real_time_records_its_plant(ros_env_vars, 
                   bag.read_decoded(bag_dir, topics=[c.EXPERIMENT_TOPIC])]
     assert len(experiment) == 1
     assert c.parse_experiment_text(experiment[0])[1]["actuator"]["servo_hydraulic"]["seed"] == 7
+    # its report: the bag's command is AMB's output, so the tracking is the NS's own (target
+    # against measured) and the command's is the plant's lag
+    reported = report(bag_dir, tmp_path / "report")["tests"][0]
+    assert reported["tracking"]["J2_rms_pct"] == pytest.approx(out["J2_rms_pct"], rel=1e-9)
+    assert reported["tracking"]["J4_pct"] == pytest.approx(out["J4_pct"], rel=1e-9)
+    assert 15 < reported["command_tracking"]["FEI_delay_ms"] < 35

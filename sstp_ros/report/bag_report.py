@@ -104,9 +104,17 @@ def servo_summary(bag_dir: Path) -> dict:
     return {"servo": {**figures, "events": events}} if figures or events else {}
 
 
+NS_TRACKING = ("J1_delay_ms", "J2_rms_pct", "J3_peak_pct", "J4_pct", "FEI_delay_ms",
+               "FEI_amplitude")
+
+
 def ns_summary(bag_dir: Path) -> dict:
-    """How the NS ended the test, from its last status on /diagnostics: state, reason and the
-    stability guard's figures (``stability_*``); {} for a bag without it."""
+    """How the NS ended the test, from its last status on /diagnostics: state, reason, the
+    stability guard's figures (``stability_*``) and its compensation; {} for a bag without it.
+
+    A compensated test's ``/hs/command`` is the compensator's output, not the NS's target,
+    so the bag alone cannot give its tracking: its criteria come from that status too
+    (``ns_tracking``: target against measured, as the NS computed them)."""
     last: dict[str, str] | None = None
     for _topic, _log, _pub, msg in bag.read_decoded(bag_dir, topics=[c.DIAGNOSTICS_TOPIC]):
         for status in msg.status:
@@ -114,8 +122,12 @@ def ns_summary(bag_dir: Path) -> dict:
                 last = c.diagnostic_values(status)
     if last is None:
         return {}
-    return {"ns": {k: v for k, v in last.items()
-                   if k in ("state", "reason", "step", "steps") or k.startswith("stability_")}}
+    out: dict = {"ns": {k: v for k, v in last.items()
+                        if k in ("state", "reason", "step", "steps", "compensation")
+                        or k.startswith("stability_")}}
+    if last.get("compensation", "none") != "none":
+        out["ns_tracking"] = {k: float(last[k]) for k in NS_TRACKING if k in last}
+    return out
 
 
 def test_figure(rec: RecordedTest, title: str, path: Path) -> Path:
@@ -154,6 +166,9 @@ def report(path: Path, out: Path | None = None) -> dict:
         rec = load_recorded_test(bag_dir)
         entry = {"id": test_id, "bag": str(bag_dir), **analyse(rec), **servo_summary(bag_dir),
                  **ns_summary(bag_dir)}
+        if "ns_tracking" in entry:  # compensated: the command is not the target
+            entry["command_tracking"] = entry["tracking"]
+            entry["tracking"] = entry.pop("ns_tracking")
         if live is not None:
             entry["vp"], entry["tp"] = live["vp"], live["tp"]
             entry["live"] = live["hs"]
